@@ -1,0 +1,79 @@
+"""The `fogsight` command.
+
+Every subcommand's handler is named as "module:function" and imported only when it runs, so the
+device-side commands work on the base install (no torch) and `--help` stays instant.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from .errors import FogsightError
+from .version import __version__
+
+
+def _handler(target: str):
+    def run(args: argparse.Namespace) -> int:
+        module_name, function_name = target.split(":")
+        return getattr(importlib.import_module(module_name), function_name)(args)
+
+    return run
+
+
+def _add_export(sub) -> None:
+    p = sub.add_parser("export", help="export a graph to ONNX (host extra)")
+    graphs = p.add_subparsers(dest="graph", required=True, metavar="GRAPH")
+    d = graphs.add_parser("dehaze", help="the dark-channel dehazing graph")
+    d.add_argument("--out", default=None, help="ONNX file to write (default: the model cache)")
+    d.add_argument("--params", default=None, help="params.json whose W_d, omega, t0 become the defaults")
+    d.set_defaults(func=_handler("fogsight.export.cli:export_dehaze"))
+
+
+def _add_dehaze(sub) -> None:
+    p = sub.add_parser("dehaze", help="dehaze images with the ONNX graph (onnxruntime, no torch)")
+    p.add_argument("inputs", nargs="+", metavar="IN", help="image files")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--params", default=None, help="params.json with W_d, omega, t0")
+    p.add_argument("--model", default=None, help="dehaze ONNX model (default: the model cache)")
+    p.add_argument("--maps", action="store_true", help="also write the transmission and dark-channel maps")
+    p.add_argument("--threads", type=int, default=None, help="onnxruntime intra-op threads")
+    p.set_defaults(func=_handler("fogsight.runtime.dehaze:cli_dehaze"))
+
+
+def _add_bench(sub) -> None:
+    p = sub.add_parser("bench", help="benchmarks: print median timings")
+    what = p.add_subparsers(dest="what", required=True, metavar="WHAT")
+    d = what.add_parser("dehaze", help="dehazing graph: ORT 1 thread / all cores, torch eager, numpy/OpenCV")
+    d.add_argument("--runs", type=int, default=30, help="timed runs per contender (default 30)")
+    d.add_argument("--size", default="640x480", help="WxH of the frame (default 640x480)")
+    d.set_defaults(func=_handler("fogsight.export.bench:bench_dehaze"))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fogsight",
+        description="Daytime fog detection, visibility, speed advisory and dehazing from one forward camera.",
+    )
+    parser.add_argument("--version", action="version", version=f"fogsight {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in (_add_export, _add_dehaze, _add_bench):
+        add(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except FogsightError as error:
+        print(f"fogsight: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("fogsight: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
