@@ -1,0 +1,60 @@
+"""Thin nn.Modules over the ops: they store hyper-parameters (Python ints/floats) and call the op."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from . import dehaze as ops
+
+
+class Dehaze(nn.Module):
+    """Dehazing of one float image for P parameter rows (the PSO's batched fitness).
+
+    forward(image (1, 3, H, W) float in [0, 1] RGB, w_d (P,), omega (P,), t0 (P,)) → ops.DehazeResult.
+    """
+
+    def __init__(self, patch: int = 3, radius: int = 20, eps: float = 1e-3, subsample: int = 4):
+        super().__init__()
+        if patch < 1 or patch % 2 == 0:
+            raise ValueError(f"patch must be a positive odd number of pixels, got {patch}")
+        if radius < 1 or subsample < 1 or eps <= 0:
+            raise ValueError(
+                f"guided filter needs radius ≥ 1, subsample ≥ 1, eps > 0; got {radius}, {subsample}, {eps}"
+            )
+        self.patch, self.radius, self.eps, self.subsample = patch, radius, eps, subsample
+
+    def hyper_parameters(self) -> dict[str, float | int]:
+        return {"patch": self.patch, "radius": self.radius, "eps": self.eps, "subsample": self.subsample}
+
+    def min_side(self) -> int:
+        """Smallest frame side the exported graph runs on: the guided filter's reflect padding on the
+        subsampled grid needs more pixels than its half window."""
+        half_window = (2 * self.radius // self.subsample + 1) // 2
+        return self.subsample * (half_window + 1)
+
+    def forward(self, image: torch.Tensor, w_d: torch.Tensor, omega: torch.Tensor, t0: torch.Tensor):
+        return ops.dehaze(image, w_d, omega, t0, self.patch, self.radius, self.eps, self.subsample)
+
+
+class DehazeFrame(nn.Module):
+    """The exported device graph: the camera's uint8 frame in, the restored uint8 frame out.
+
+    forward(frame (H, W, 3) uint8 RGB, w_d (), omega (), t0 ()) →
+        restored (H, W, 3) uint8 RGB, transmission (H, W) float32, atmospheric_light (3,) float32,
+        dark_channel (H, W) float32.
+    """
+
+    def __init__(self, dehaze: Dehaze):
+        super().__init__()
+        self.dehaze = dehaze
+
+    def forward(self, frame: torch.Tensor, w_d: torch.Tensor, omega: torch.Tensor, t0: torch.Tensor):
+        image = ops.frame_to_image(frame)
+        result = self.dehaze(image, w_d.reshape(1), omega.reshape(1), t0.reshape(1))
+        return (
+            ops.image_to_frame(result.restored[0]),
+            result.transmission[0, 0],
+            result.atmospheric_light[0],
+            result.dark_channel[0, 0],
+        )

@@ -1,0 +1,47 @@
+"""Where the exported models live, and how a command finds (or makes) the one it needs."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+from .errors import FogsightError
+from .version import __version__
+
+
+def cache_dir() -> Path:
+    """$FOGSIGHT_CACHE, else $XDG_CACHE_HOME/fogsight, else ~/.cache/fogsight."""
+    if os.environ.get("FOGSIGHT_CACHE"):
+        return Path(os.environ["FOGSIGHT_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "fogsight"
+
+
+def default_model_path(graph: str) -> Path:
+    """The cached model of this fogsight version (a version change re-exports)."""
+    return cache_dir() / "models" / f"{graph}-{__version__}.onnx"
+
+
+def resolve_model(graph: str, explicit: str | Path | None) -> Path:
+    """The model file to load: the one given, else the cached one (exported first if the host extra is here)."""
+    if explicit is not None:
+        path = Path(explicit)
+        if not path.is_file():
+            raise FogsightError(
+                f"model {path} does not exist: make it with `fogsight export {graph} --out {path}`"
+            )
+        return path
+    path = default_model_path(graph)
+    if path.is_file():
+        return path
+    try:
+        from fogsight.export import exporter
+    except ImportError:
+        raise FogsightError(
+            f"no {graph} model at {path}: make it on a host with `fogsight export {graph} --out {path}` "
+            "(needs the host extra) or pass --model"
+        ) from None
+    print(f"exporting the {graph} model into {path} (once)", file=sys.stderr)
+    getattr(exporter, f"export_{graph}")(path)
+    return path

@@ -1,0 +1,43 @@
+"""onnxruntime sessions for fogsight models: threads, provider, and the metadata check on load."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import onnxruntime as ort
+
+from .errors import FogsightError
+from .modelinfo import parse_metadata
+
+
+def open_session(
+    path: str | Path, graph: str, threads: int | None = None
+) -> tuple[ort.InferenceSession, dict]:
+    """Load a model on the CPU provider and check that it is the fogsight `graph` this runtime reads.
+
+    threads: intra-op threads (None: all cores). Returns the session and the model's metadata.
+    """
+    path = Path(path)
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = threads if threads else (os.cpu_count() or 1)
+    options.inter_op_num_threads = 1
+    options.log_severity_level = 3  # errors only: the runtime reports problems itself
+    try:
+        session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    except Exception as error:  # onnxruntime raises its own Fail/InvalidProtobuf/... types
+        raise FogsightError(f"{path}: not a loadable ONNX model ({first_line(error)})") from None
+    metadata = parse_metadata(session.get_modelmeta().custom_metadata_map, graph, str(path))
+    return session, metadata
+
+
+def first_line(error: BaseException) -> str:
+    """An exception's message cut to one line, for a record or an error message."""
+    text = str(error).strip()
+    return (text.splitlines()[0] if text else type(error).__name__)[:300]
+
+
+def describe(session: ort.InferenceSession) -> dict[str, Any]:
+    """What a session runs on, for logs and benchmarks."""
+    return {"providers": session.get_providers(), "onnxruntime": ort.__version__}

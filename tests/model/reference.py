@@ -1,0 +1,72 @@
+"""An independent numpy/OpenCV implementation of the dehazing equations, for the parity tests.
+
+Written from the equations, not from the torch code: OpenCV's erode, Otsu, boxFilter and resize.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+
+def fast_guided_filter(
+    guide: np.ndarray, src: np.ndarray, radius: int, eps: float, subsample: int
+) -> np.ndarray:
+    """He & Sun's fast guided filter: statistics on a nearest-subsampled grid (pixel i of the small
+    grid is the one nearest to where a half-pixel bilinear upsample puts it back), box means with
+    reflect-101 borders, the coefficients resized back bilinearly, q = ā·I + b̄."""
+    height, width = guide.shape
+
+    def keep(size: int) -> np.ndarray:
+        rows = max(size // subsample, 1)
+        i = np.arange(rows)
+        return np.clip(((2 * i + 1) * size + rows * (1 - subsample)) // (2 * rows), 0, size - 1)
+
+    rows, cols = keep(height), keep(width)
+    g, p = guide[np.ix_(rows, cols)], src[np.ix_(rows, cols)]
+    k = (2 * radius) // subsample + 1
+
+    def box(x: np.ndarray) -> np.ndarray:
+        return cv2.boxFilter(x, cv2.CV_64F, (k, k), normalize=True, borderType=cv2.BORDER_REFLECT_101)
+
+    g, p = g.astype(np.float64), p.astype(np.float64)
+    mean_g, mean_p = box(g), box(p)
+    a = (box(g * p) - mean_g * mean_p) / (box(g * g) - mean_g * mean_g + eps)
+    b = mean_p - a * mean_g
+    mean_a = cv2.resize(box(a), (width, height), interpolation=cv2.INTER_LINEAR)
+    mean_b = cv2.resize(box(b), (width, height), interpolation=cv2.INTER_LINEAR)
+    return mean_a * guide + mean_b
+
+
+def reference_dehaze(
+    frame: np.ndarray, w_d: float, omega: float, t0: float, patch=3, radius=20, eps=1e-3, subsample=4
+) -> dict[str, np.ndarray]:
+    """frame: (H, W, 3) uint8 RGB. Returns restored (uint8), transmission, atmospheric_light, dark_channel."""
+    image = frame.astype(np.float32) / np.float32(255.0)
+    kernel = np.ones((patch, patch), np.uint8)
+    dark = cv2.erode(image.min(axis=2), kernel)
+    r, g, b = (frame[:, :, c].astype(np.int64) for c in range(3))
+    levels = ((299 * r + 587 * g + 114 * b + 500) // 1000).astype(np.uint8)
+    threshold, _ = cv2.threshold(levels, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    bright = levels > threshold
+    pixels = image.reshape(-1, 3)
+
+    def brightest(region: np.ndarray) -> np.ndarray | None:
+        if not region.any():
+            return None
+        return pixels[int(np.argmax(np.where(region, dark, -1.0)))]
+
+    h1, h2 = brightest(bright), brightest(~bright)
+    h1 = h2 if h1 is None else h1
+    h2 = h1 if h2 is None else h2
+    light = ((1 - w_d) * h1 + w_d * h2).astype(np.float32)
+    raw = 1 - np.float32(omega) * cv2.erode((image / np.maximum(light, 1e-3)).min(axis=2), kernel)
+    grey = (299 * image[..., 0] + 587 * image[..., 1] + 114 * image[..., 2]) / 1000
+    t = np.clip(fast_guided_filter(grey, raw, radius, eps, subsample), 0, 1)
+    restored = np.clip((image - light) / np.maximum(t, max(t0, 1e-4))[..., None] + light, 0, 1)
+    return {
+        "restored": np.floor(restored * 255 + 0.5).astype(np.uint8),
+        "transmission": t.astype(np.float32),
+        "atmospheric_light": light,
+        "dark_channel": dark,
+    }

@@ -1,0 +1,82 @@
+"""The device side installs and runs without the host extra: torch, kornia and onnx cannot be imported."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+
+import cv2
+
+from ..conftest import hazy_scene
+
+BLOCK_HOST_PACKAGES = textwrap.dedent(
+    """
+    import sys
+
+    class BlockHost:
+        blocked = {"torch", "kornia", "onnx", "onnxscript", "scipy", "pyfade", "matplotlib"}
+
+        def find_spec(self, name, path=None, target=None):
+            if name.split(".")[0] in self.blocked:
+                raise ImportError(f"{name} is not installed on the device")
+            return None
+
+    sys.meta_path.insert(0, BlockHost())
+    """
+)
+
+
+def _run_device_python(code: str, env_cache) -> subprocess.CompletedProcess:
+    env = {"FOGSIGHT_CACHE": str(env_cache), "PATH": "/usr/bin:/bin"}
+    return subprocess.run(
+        [sys.executable, "-c", BLOCK_HOST_PACKAGES + textwrap.dedent(code)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+    )
+
+
+def test_runtime_and_mobile_stub_import_without_host_packages(tmp_path):
+    result = _run_device_python(
+        """
+        import fogsight.runtime, fogsight.mobile_stub, fogsight.runtime.dehaze, fogsight.runtime.cli
+        try:
+            import torch
+        except ImportError:
+            print("torch blocked")
+        """,
+        tmp_path,
+    )
+    assert result.returncode == 0, result.stderr
+    assert "torch blocked" in result.stdout
+
+
+def test_dehaze_command_runs_on_the_device_install(dehaze_model, tmp_path):
+    image = tmp_path / "in.png"
+    cv2.imwrite(str(image), hazy_scene(40, 56))
+    out = tmp_path / "out"
+    result = _run_device_python(
+        f"""
+        import sys
+        from fogsight.runtime.cli import main
+        sys.exit(main(["dehaze", {str(image)!r}, "--out", {str(out)!r}, "--model", {str(dehaze_model)!r}]))
+        """,
+        tmp_path,
+    )
+    assert result.returncode == 0, result.stderr
+    assert (out / "in.png").is_file()
+
+
+def test_missing_model_on_the_device_says_which_command_makes_it(tmp_path):
+    result = _run_device_python(
+        """
+        import sys
+        from fogsight.runtime.cli import main
+        sys.exit(main(["dehaze", "x.png", "--out", "o"]))
+        """,
+        tmp_path / "empty-cache",
+    )
+    assert result.returncode == 2
+    assert "fogsight export dehaze --out" in result.stderr and "Traceback" not in result.stderr
