@@ -24,7 +24,7 @@ def default_model_path(graph: str) -> Path:
 
 
 def resolve_model(graph: str, explicit: str | Path | None) -> Path:
-    """The model file to load: the one given, else the cached one (exported first if the host extra is here)."""
+    """The model file to load: the one given, else the cached one (exported first on a host install)."""
     if explicit is not None:
         path = Path(explicit)
         if not path.is_file():
