@@ -14,7 +14,6 @@ from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
-from kornia.filters import guided_blur
 
 # BT.601 luma weights, in thousandths so the grey level of a uint8 pixel is computed exactly.
 _LUMA_PERMILLE = (299.0, 587.0, 114.0)
@@ -43,9 +42,21 @@ def frame_to_image(frame: torch.Tensor) -> torch.Tensor:
 
 
 def image_to_frame(image: torch.Tensor) -> torch.Tensor:
-    """(..., 3, H, W) float in [0, 1] → (..., H, W, 3) uint8, rounded half up: floor(255·x + 0.5)
-    (the cast truncates, and every value is non-negative)."""
-    return (image.clamp(0.0, 1.0) * 255.0 + 0.5).to(torch.uint8).movedim(-3, -1)
+    """(..., 3, H, W) float already clamped to [0, 1] → (..., H, W, 3) uint8, rounded half up:
+    floor(255·x + 0.5) (the cast truncates, and every value is non-negative)."""
+    return (image * 255.0 + 0.5).to(torch.uint8).movedim(-3, -1)
+
+
+def channel_min(image: torch.Tensor) -> torch.Tensor:
+    """min over c of I_c, as elementwise minima of the three planes (onnxruntime's ReduceMin over the
+    channel axis costs about three times as much).
+
+    Args:
+        image: (B, 3, H, W).
+    Returns:
+        (B, 1, H, W).
+    """
+    return torch.minimum(torch.minimum(image[:, 0:1], image[:, 1:2]), image[:, 2:3])
 
 
 def grey(image: torch.Tensor) -> torch.Tensor:
@@ -56,8 +67,7 @@ def grey(image: torch.Tensor) -> torch.Tensor:
     Returns:
         (B, 1, H, W), same dtype.
     """
-    r, g, b = image.unbind(1)
-    return ((_LUMA_PERMILLE[0] * r + _LUMA_PERMILLE[1] * g + _LUMA_PERMILLE[2] * b) / 1000.0).unsqueeze(1)
+    return luma_permille(image) * (1.0 / 1000.0)
 
 
 def grey_levels(image: torch.Tensor) -> torch.Tensor:
@@ -72,30 +82,56 @@ def grey_levels(image: torch.Tensor) -> torch.Tensor:
     Returns:
         (B, 1, H, W) float holding integers 0..255.
     """
-    levels = (image.detach() * 255.0).round()
-    r, g, b = levels.unbind(1)
-    weighted = _LUMA_PERMILLE[0] * r + _LUMA_PERMILLE[1] * g + _LUMA_PERMILLE[2] * b
-    return torch.floor((weighted + 500.0) / 1000.0).unsqueeze(1)
+    return luma_levels((image.detach() * 255.0).round())
 
 
-def min_filter(x: torch.Tensor, size: int) -> torch.Tensor:
-    """Grey-scale erosion over a size×size square, as two separable 1D passes.
+def luma_levels(levels: torch.Tensor) -> torch.Tensor:
+    """floor((299 R + 587 G + 114 B + 500) / 1000) of integer channel levels (exact in float32).
+
+    Args:
+        levels: (B, 3, H, W) float holding integers 0..255.
+    Returns:
+        (B, 1, H, W) float holding integers 0..255.
+    """
+    return torch.floor((luma_permille(levels) + 500.0) * (1.0 / 1000.0))
+
+
+def luma_permille(levels: torch.Tensor) -> torch.Tensor:
+    """299 R + 587 G + 114 B: a thousand times the BT.601 luma of channel levels.
+
+    Args:
+        levels: (B, 3, H, W).
+    Returns:
+        (B, 1, H, W).
+    """
+    r, g, b = levels[:, 0:1], levels[:, 1:2], levels[:, 2:3]
+    return _LUMA_PERMILLE[0] * r + _LUMA_PERMILLE[1] * g + _LUMA_PERMILLE[2] * b
+
+
+def min_filter(x: torch.Tensor, size: int, stride: int = 1) -> torch.Tensor:
+    """Grey-scale erosion over a size×size square, optionally only at the pixels of `subsample_grid`.
 
     Written as −max_pool2d(−x) with replicate padding: bit-exact against cv2.erode with its default
-    border (replicated border pixels are inside every window that reaches them).
+    border (replicated border pixels are inside every window that reaches them). Small windows take
+    one 2D pool (faster in onnxruntime), larger ones two separable 1D passes. With stride s > 1 the
+    result is `subsample_grid(min_filter(x, size), s)`, computed without the full-resolution pass.
 
     Args:
         x: (B, C, H, W).
         size: odd window side in pixels.
+        stride: 1, or the subsampling factor of the grid to evaluate on.
     Returns:
-        (B, C, H, W).
+        (B, C, H, W), or (B, C, h, w) on the grid.
     """
     r = size // 2
-    if r == 0:
-        return x
-    neg = F.pad(-x, (r, r, r, r), mode="replicate")
-    neg = F.max_pool2d(neg, kernel_size=(1, size), stride=1)
-    return -F.max_pool2d(neg, kernel_size=(size, 1), stride=1)
+    offset = (stride - 1) // 2
+    neg = F.pad(-x, (r, r, r, r), mode="replicate") if r else -x
+    if offset:
+        neg = neg[:, :, offset:, offset:]
+    if size <= 5:
+        return -F.max_pool2d(neg, kernel_size=size, stride=stride)
+    neg = F.max_pool2d(neg, kernel_size=(1, size), stride=(1, stride))
+    return -F.max_pool2d(neg, kernel_size=(size, 1), stride=(stride, 1))
 
 
 def dark_channel(image: torch.Tensor, patch: int) -> torch.Tensor:
@@ -107,7 +143,7 @@ def dark_channel(image: torch.Tensor, patch: int) -> torch.Tensor:
     Returns:
         (B, 1, H, W).
     """
-    return min_filter(image.amin(dim=1, keepdim=True), patch)
+    return min_filter(channel_min(image), patch)
 
 
 def otsu_threshold(levels: torch.Tensor) -> torch.Tensor:
@@ -124,8 +160,10 @@ def otsu_threshold(levels: torch.Tensor) -> torch.Tensor:
     """
     batch = levels.shape[0]
     index = levels.reshape(batch, -1).to(torch.int64)
-    ones = torch.ones_like(index, dtype=torch.float64)
-    hist = torch.zeros(batch, 256, dtype=torch.float64, device=levels.device).scatter_add(1, index, ones)
+    # float32 counts are exact up to 2^24 pixels in one bin, then promoted for the statistics.
+    ones = torch.ones_like(index, dtype=torch.float32)
+    hist = torch.zeros(batch, 256, dtype=torch.float32, device=levels.device).scatter_add(1, index, ones)
+    hist = hist.to(torch.float64)
     p = hist / hist.sum(dim=1, keepdim=True)
     bins = torch.arange(256, dtype=torch.float64, device=levels.device)
     q1 = p.cumsum(dim=1)
@@ -177,43 +215,98 @@ def atmospheric_light(
 
 
 def raw_transmission(
-    image: torch.Tensor, light: torch.Tensor, omega: torch.Tensor, patch: int
+    image: torch.Tensor,
+    light: torch.Tensor,
+    omega: torch.Tensor,
+    patch: int,
+    stride: int = 1,
+    full_scale: float = 1.0,
 ) -> torch.Tensor:
     """t̃(x) = 1 − ω · min over Ω(x) of min over c of H_c / A_c (He eq. 12).
 
     Args:
         image: (1, 3, H, W).
-        light: (P, 3) atmospheric light, floored at A_FLOOR before dividing.
+        light: (P, 3) atmospheric light, floored at A_FLOOR·full_scale before dividing.
         omega: (P,) share of haze removed.
         patch: side of Ω.
+        stride: evaluate only on `subsample_grid` with this factor (all the fast guided filter reads).
+        full_scale: the value of white in `image` and `light` (1, or 255 for integer levels).
     Returns:
-        (P, 1, H, W).
+        (P, 1, H, W), or (P, 1, h, w) on the grid.
     """
-    normalised = image / light.clamp_min(A_FLOOR).reshape(-1, 3, 1, 1)
-    return 1.0 - omega.reshape(-1, 1, 1, 1) * dark_channel(normalised, patch)
+    inverse = 1.0 / light.clamp_min(A_FLOOR * full_scale)
+    # Plane by plane: one multiply per channel instead of a broadcast division of the whole image.
+    r, g, b = (image[:, c : c + 1] * inverse[:, c].reshape(-1, 1, 1, 1) for c in range(3))
+    normalised_min = torch.minimum(torch.minimum(r, g), b)
+    return 1.0 - omega.reshape(-1, 1, 1, 1) * min_filter(normalised_min, patch, stride)
 
 
-def refine_transmission(
-    guide: torch.Tensor, transmission: torch.Tensor, radius: int, eps: float, subsample: int
-) -> torch.Tensor:
-    """Guided-filter refinement of t with the grey image as guide (He et al. 2013), clamped to [0, 1].
-
-    kornia's grey-guided `guided_blur`, separable box means, reflect borders; `subsample` > 1 is the
-    fast guided filter (He & Sun 2015): statistics on a nearest-subsampled grid, coefficients
-    resized back bilinearly.
+def box_mean(x: torch.Tensor, size: int) -> torch.Tensor:
+    """Mean over a size×size window, reflect-101 borders, as two depthwise 1D convolutions.
 
     Args:
-        guide: (1, 1, H, W) grey image.
-        transmission: (P, 1, H, W).
-        radius: window radius r (window 2r + 1 at full resolution).
-        eps: regularisation of the guide's local variance.
-        subsample: fast guided filter factor (1 = exact guided filter).
+        x: (N, C, h, w) with h, w > size // 2.
+        size: odd window side.
+    Returns:
+        (N, C, h, w).
+    """
+    r, channels = size // 2, x.shape[1]
+    taps = torch.full((channels, 1, 1, size), 1.0 / size, dtype=x.dtype, device=x.device)
+    x = F.conv2d(F.pad(x, (r, r, 0, 0), mode="reflect"), taps, groups=channels)
+    return F.conv2d(F.pad(x, (0, 0, r, r), mode="reflect"), taps.transpose(2, 3), groups=channels)
+
+
+def subsample_grid(x: torch.Tensor, subsample: int) -> torch.Tensor:
+    """Every subsample-th pixel on both axes, starting at (subsample − 1) // 2 (nearest the block centres).
+
+    Args:
+        x: (N, C, H, W).
+    Returns:
+        (N, C, (H − 1 − o) // s + 1, (W − 1 − o) // s + 1) with o = (s − 1) // 2.
+    """
+    offset = (subsample - 1) // 2
+    return x[:, :, offset::subsample, offset::subsample]
+
+
+def guided_filter(
+    guide: torch.Tensor, src_on_grid: torch.Tensor, radius: int, eps: float, subsample: int
+) -> torch.Tensor:
+    """Grey-guided fast guided filter (He, Sun & Tang 2013, eqs. 7–8; He & Sun 2015).
+
+    q = ā·I + b̄ with a = cov(I, p) / (var(I) + ε), b = p̄ − a·Ī over windows of radius r. With
+    subsample s > 1 the statistics are taken on `subsample_grid` with radius r // s, and ā, b̄ resized
+    back bilinearly (half-pixel centres). The filter reads the input p only on that grid, so it takes
+    p there. The guide's statistics are computed once for all P inputs, and the window means of
+    stacked planes share one pair of convolutions.
+
+    Args:
+        guide: (1, 1, H, W) grey image I.
+        src_on_grid: (P, 1, h, w) the images p to filter, sampled on `subsample_grid(·, subsample)`.
+        radius: window radius r at full resolution.
+        eps: regularisation ε of the guide's local variance.
+        subsample: s (1 = the exact guided filter).
     Returns:
         (P, 1, H, W).
     """
-    guide = guide.expand_as(transmission)
-    refined = guided_blur(guide, transmission, 2 * radius + 1, eps, "reflect", subsample, separable=True)
-    return refined.clamp(0.0, 1.0)
+    size = 2 * (radius // subsample) + 1
+    guide_small, src_small = subsample_grid(guide, subsample), src_on_grid
+    guide_stats = box_mean(torch.cat([guide_small, guide_small * guide_small], dim=1), size)
+    src_stats = box_mean(torch.cat([src_small, guide_small * src_small], dim=1), size)
+    mean_i, mean_ii = guide_stats[:, 0:1], guide_stats[:, 1:2]
+    mean_p, mean_ip = src_stats[:, 0:1], src_stats[:, 1:2]
+    a = (mean_ip - mean_i * mean_p) / (mean_ii - mean_i * mean_i + eps)
+    b = mean_p - a * mean_i
+    coefficients = box_mean(torch.cat([a, b], dim=1), size)
+    if subsample > 1:
+        coefficients = F.interpolate(
+            coefficients, size=guide.shape[-2:], mode="bilinear", align_corners=False
+        )
+    return coefficients[:, 0:1] * guide + coefficients[:, 1:2]
+
+
+def guided_filter_min_side(radius: int, subsample: int) -> int:
+    """Smallest H and W `guided_filter` takes: the reflect padding needs more grid rows than r // s."""
+    return 1 + (subsample - 1) // 2 + subsample * (radius // subsample)
 
 
 def recover(
@@ -231,7 +324,57 @@ def recover(
     """
     light = light.reshape(-1, 3, 1, 1)
     floor = t0.clamp_min(T0_FLOOR).reshape(-1, 1, 1, 1)
-    return ((image - light) / torch.maximum(transmission, floor) + light).clamp(0.0, 1.0)
+    return ((image - light) * (1.0 / torch.maximum(transmission, floor)) + light).clamp(0.0, 1.0)
+
+
+def recover_frame(levels: torch.Tensor, transmission: torch.Tensor, light: torch.Tensor, t0: torch.Tensor):
+    """`recover` and `image_to_frame` for one parameter row on integer levels, in fewer full-frame
+    passes: 255·J + 0.5 = (255·H − 255·A) / max(t, t0) + 255·A + 0.5, clamped to [0.5, 255.5], truncated.
+
+    Args:
+        levels: (1, 3, H, W) the frame's levels 255·H; transmission: (1, 1, H, W);
+        light: (1, 3) atmospheric light in levels (255·A); t0: (1,).
+    Returns:
+        (H, W, 3) uint8 RGB.
+    """
+    light = light.reshape(1, 3, 1, 1)
+    inverse = 1.0 / torch.maximum(transmission, t0.clamp_min(T0_FLOOR).reshape(1, 1, 1, 1))
+    restored = ((levels - light) * inverse + (light + 0.5)).clamp(0.5, 255.5)
+    return restored.to(torch.uint8).squeeze(0).movedim(0, -1)
+
+
+def transmission_and_light(
+    image: torch.Tensor,
+    dark: torch.Tensor,
+    levels: torch.Tensor,
+    guide: torch.Tensor,
+    w_d: torch.Tensor,
+    omega: torch.Tensor,
+    patch: int,
+    radius: int,
+    eps: float,
+    subsample: int,
+    full_scale: float = 1.0,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Atmospheric light and refined transmission, the part shared by the float and the frame paths.
+
+    Otsu's histogram is taken over every second pixel in both directions (a quarter of the frame:
+    the threshold moves by a level or so, and the histogram is the costliest single step on the
+    device); the bright/dark split itself is made on every pixel.
+
+    Args:
+        image: (1, 3, H, W); dark: (1, 1, H, W) its dark channel; levels: (1, 1, H, W) its integer
+        grey levels; guide: (1, 1, H, W) its grey image in [0, 1].
+        w_d, omega: (P,).
+        full_scale: the value of white in `image` (1, or 255 for integer levels).
+    Returns:
+        transmission (P, 1, H, W) in [0, 1] and atmospheric light (P, 3) in the units of `image`.
+    """
+    threshold = otsu_threshold(levels[:, :, ::2, ::2])
+    bright = (levels > threshold.reshape(-1, 1, 1, 1)).to(image.dtype)
+    light = atmospheric_light(image, dark, bright, w_d)
+    raw = raw_transmission(image, light, omega, patch, stride=subsample, full_scale=full_scale)
+    return guided_filter(guide, raw, radius, eps, subsample).clamp(0.0, 1.0), light
 
 
 def dehaze(
@@ -244,7 +387,7 @@ def dehaze(
     eps: float = 1e-3,
     subsample: int = 4,
 ) -> DehazeResult:
-    """The whole dehazing chain for one image and P parameter rows.
+    """The whole dehazing chain for one image and P parameter rows (the tuning path).
 
     Args:
         image: (1, 3, H, W) float in [0, 1], RGB.
@@ -254,10 +397,42 @@ def dehaze(
         DehazeResult with P restored images, transmissions and atmospheric lights.
     """
     dark = dark_channel(image, patch)
-    levels = grey_levels(image)
-    bright = (levels > otsu_threshold(levels).reshape(-1, 1, 1, 1)).to(image.dtype)
-    light = atmospheric_light(image, dark, bright, w_d)
-    transmission = refine_transmission(
-        grey(image), raw_transmission(image, light, omega, patch), radius, eps, subsample
+    transmission, light = transmission_and_light(
+        image, dark, grey_levels(image), grey(image), w_d, omega, patch, radius, eps, subsample
     )
     return DehazeResult(recover(image, transmission, light, t0), transmission, light, dark)
+
+
+def dehaze_frame(
+    frame: torch.Tensor,
+    w_d: torch.Tensor,
+    omega: torch.Tensor,
+    t0: torch.Tensor,
+    patch: int = 3,
+    radius: int = 20,
+    eps: float = 1e-3,
+    subsample: int = 4,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The same chain on the camera's frame (the device graph), for one parameter row.
+
+    The channel minimum, the grey levels and the guide are taken on the integer levels (exact, fewer
+    passes); the result equals `dehaze(frame_to_image(frame), ...)` followed by `image_to_frame`.
+
+    Args:
+        frame: (H, W, 3) uint8 RGB.
+        w_d, omega, t0: (1,).
+    Returns:
+        restored (H, W, 3) uint8, transmission (1, 1, H, W), atmospheric light (1, 3),
+        dark channel (1, 1, H, W).
+    """
+    # Everything in levels 0..255: the transmission is a ratio, so only the outputs are rescaled.
+    planes = frame.permute(2, 0, 1).unsqueeze(0).to(torch.float32)
+    dark_levels = min_filter(channel_min(planes), patch)
+    weighted = luma_permille(planes)
+    levels = torch.floor((weighted + 500.0) * (1.0 / 1000.0))
+    guide = weighted * (1.0 / 255000.0)
+    transmission, light = transmission_and_light(
+        planes, dark_levels, levels, guide, w_d, omega, patch, radius, eps, subsample, full_scale=255.0
+    )
+    restored = recover_frame(planes, transmission, light, t0)
+    return restored, transmission, light / 255.0, dark_levels / 255.0

@@ -28,10 +28,8 @@ class Dehaze(nn.Module):
         return {"patch": self.patch, "radius": self.radius, "eps": self.eps, "subsample": self.subsample}
 
     def min_side(self) -> int:
-        """Smallest frame side the exported graph runs on: the guided filter's reflect padding on the
-        subsampled grid needs more pixels than its half window."""
-        half_window = (2 * self.radius // self.subsample + 1) // 2
-        return self.subsample * (half_window + 1)
+        """Smallest frame side the graph runs on (the guided filter's reflect padding)."""
+        return ops.guided_filter_min_side(self.radius, self.subsample)
 
     def forward(self, image: torch.Tensor, w_d: torch.Tensor, omega: torch.Tensor, t0: torch.Tensor):
         return ops.dehaze(image, w_d, omega, t0, self.patch, self.radius, self.eps, self.subsample)
@@ -50,11 +48,10 @@ class DehazeFrame(nn.Module):
         self.dehaze = dehaze
 
     def forward(self, frame: torch.Tensor, w_d: torch.Tensor, omega: torch.Tensor, t0: torch.Tensor):
-        image = ops.frame_to_image(frame)
-        result = self.dehaze(image, w_d.reshape(1), omega.reshape(1), t0.reshape(1))
-        return (
-            ops.image_to_frame(result.restored[0]),
-            result.transmission[0, 0],
-            result.atmospheric_light[0],
-            result.dark_channel[0, 0],
+        d = self.dehaze
+        restored, transmission, light, dark = ops.dehaze_frame(
+            frame, w_d.reshape(1), omega.reshape(1), t0.reshape(1), d.patch, d.radius, d.eps, d.subsample
         )
+        # reshape, not indexing: onnxruntime copies a Gather.
+        height, width = frame.shape[0], frame.shape[1]
+        return restored, transmission.reshape(height, width), light.reshape(3), dark.reshape(height, width)

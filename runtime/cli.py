@@ -51,6 +51,23 @@ def _add_bench(sub) -> None:
     d.set_defaults(func=_handler("fogsight.export.bench:bench_dehaze"))
 
 
+def _add_synth(sub) -> None:
+    p = sub.add_parser("synth", help="render a synthetic foggy drive: PNG frames, camera.toml, truth.json")
+    p.add_argument("outdir", metavar="OUTDIR", help="output folder (created if missing)")
+    p.add_argument("--k", type=float, default=0.03, help="fog extinction coefficient, 1/m, 0..0.15 (0.03)")
+    p.add_argument("--k-end", type=float, default=None, help="if given, k ramps linearly from --k to this")
+    p.add_argument("--frames", type=int, default=100, help="number of frames (default 100)")
+    p.add_argument("--camera", default=None, help="camera.toml (default: the built-in camera)")
+    p.add_argument("--vehicle", type=float, default=None, metavar="M", help="a vehicle ahead at M metres")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the scenery (default 0)")
+    p.add_argument("--fps", type=float, default=25.0, help="frame rate (default 25)")
+    p.add_argument("--speed", type=float, default=20.0, help="driving speed in m/s (default 20)")
+    p.add_argument("--airlight", type=float, default=0.9, help="airlight A∞, fraction of white (0.9)")
+    p.add_argument("--pitch-amp", type=float, default=0.3, help="pitch oscillation amplitude, degrees (0.3)")
+    p.add_argument("--overwrite", action="store_true", help="replace frame_*.png already in OUTDIR")
+    p.set_defaults(func=_handler("fogsight.runtime.synth:cli_synth"))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fogsight",
@@ -58,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"fogsight {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_export, _add_dehaze, _add_bench):
+    for add in (_add_export, _add_dehaze, _add_synth, _add_bench):
         add(sub)
     return parser
 

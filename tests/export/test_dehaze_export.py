@@ -10,12 +10,12 @@ import pytest
 torch = pytest.importorskip("torch")
 onnx = pytest.importorskip("onnx")
 
+from fogsight.export.reference import reference_dehaze  # noqa: E402
 from fogsight.model.modules import Dehaze, DehazeFrame  # noqa: E402
 from fogsight.runtime.dehaze import Dehazer  # noqa: E402
 from fogsight.runtime.params import BOUNDS, DehazeParams  # noqa: E402
 
 from ..conftest import hazy_scene  # noqa: E402
-from ..model.reference import reference_dehaze  # noqa: E402
 
 PARAMS = [
     DehazeParams(),

@@ -129,3 +129,27 @@ def test_module_rejects_bad_hyper_parameters():
         Dehaze(patch=4)
     with pytest.raises(ValueError, match="guided filter"):
         Dehaze(radius=0)
+
+
+@pytest.mark.parametrize("size", [(61, 83), (24, 30), (120, 97)])
+def test_frame_path_equals_float_path(size):
+    # The device graph works on integer levels; the tuning path on floats in [0, 1].
+    frame = torch.from_numpy(hazy_scene(*size, seed=size[0]))
+    rows = [torch.tensor([v]) for v in (0.2, 0.9, 0.15)]
+    restored, transmission, light, dark = ops.dehaze_frame(frame, *rows)
+    reference = ops.dehaze(ops.frame_to_image(frame), *rows)
+    difference = (restored.int() - ops.image_to_frame(reference.restored[0]).int()).abs().max()
+    assert difference <= 1
+    torch.testing.assert_close(transmission, reference.transmission, atol=1e-5, rtol=0)
+    torch.testing.assert_close(light, reference.atmospheric_light, atol=1e-6, rtol=0)
+    torch.testing.assert_close(dark, reference.dark_channel, atol=0, rtol=0)
+
+
+@pytest.mark.parametrize("stride", [2, 3, 4])
+def test_strided_min_filter_is_the_grid_of_the_full_one(stride):
+    plane = torch.rand(1, 1, 45, 61)
+    full = ops.min_filter(plane, 3)
+    torch.testing.assert_close(ops.min_filter(plane, 3, stride), ops.subsample_grid(full, stride))
+    torch.testing.assert_close(
+        ops.min_filter(plane, 15, stride), ops.subsample_grid(ops.min_filter(plane, 15), stride)
+    )

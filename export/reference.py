@@ -1,4 +1,5 @@
-"""An independent numpy/OpenCV implementation of the dehazing equations, for the parity tests.
+"""An independent numpy/OpenCV implementation of the dehazing equations: the parity tests and
+`fogsight bench dehaze` hold the torch graph and the ONNX model to it.
 
 Written from the equations, not from the torch code: OpenCV's erode, Otsu, boxFilter and resize.
 """
@@ -12,19 +13,12 @@ import numpy as np
 def fast_guided_filter(
     guide: np.ndarray, src: np.ndarray, radius: int, eps: float, subsample: int
 ) -> np.ndarray:
-    """He & Sun's fast guided filter: statistics on a nearest-subsampled grid (pixel i of the small
-    grid is the one nearest to where a half-pixel bilinear upsample puts it back), box means with
-    reflect-101 borders, the coefficients resized back bilinearly, q = ā·I + b̄."""
+    """He & Sun's fast guided filter: statistics on every s-th pixel from (s − 1) // 2, box means of
+    radius r // s with reflect-101 borders, the coefficients resized back bilinearly, q = ā·I + b̄."""
     height, width = guide.shape
-
-    def keep(size: int) -> np.ndarray:
-        rows = max(size // subsample, 1)
-        i = np.arange(rows)
-        return np.clip(((2 * i + 1) * size + rows * (1 - subsample)) // (2 * rows), 0, size - 1)
-
-    rows, cols = keep(height), keep(width)
-    g, p = guide[np.ix_(rows, cols)], src[np.ix_(rows, cols)]
-    k = (2 * radius) // subsample + 1
+    offset = (subsample - 1) // 2
+    g, p = guide[offset::subsample, offset::subsample], src[offset::subsample, offset::subsample]
+    k = 2 * (radius // subsample) + 1
 
     def box(x: np.ndarray) -> np.ndarray:
         return cv2.boxFilter(x, cv2.CV_64F, (k, k), normalize=True, borderType=cv2.BORDER_REFLECT_101)
@@ -33,8 +27,10 @@ def fast_guided_filter(
     mean_g, mean_p = box(g), box(p)
     a = (box(g * p) - mean_g * mean_p) / (box(g * g) - mean_g * mean_g + eps)
     b = mean_p - a * mean_g
-    mean_a = cv2.resize(box(a), (width, height), interpolation=cv2.INTER_LINEAR)
-    mean_b = cv2.resize(box(b), (width, height), interpolation=cv2.INTER_LINEAR)
+    mean_a, mean_b = box(a), box(b)
+    if subsample > 1:
+        mean_a = cv2.resize(mean_a, (width, height), interpolation=cv2.INTER_LINEAR)
+        mean_b = cv2.resize(mean_b, (width, height), interpolation=cv2.INTER_LINEAR)
     return mean_a * guide + mean_b
 
 
@@ -47,7 +43,10 @@ def reference_dehaze(
     dark = cv2.erode(image.min(axis=2), kernel)
     r, g, b = (frame[:, :, c].astype(np.int64) for c in range(3))
     levels = ((299 * r + 587 * g + 114 * b + 500) // 1000).astype(np.uint8)
-    threshold, _ = cv2.threshold(levels, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    # Otsu's histogram over every second pixel in both directions; the split on every pixel.
+    threshold, _ = cv2.threshold(
+        np.ascontiguousarray(levels[::2, ::2]), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU
+    )
     bright = levels > threshold
     pixels = image.reshape(-1, 3)
 
