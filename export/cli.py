@@ -5,15 +5,23 @@ from __future__ import annotations
 import argparse
 import sys
 
+from fogsight.runtime.errors import FogsightError
 from fogsight.runtime.models import default_model_path
 from fogsight.runtime.params import load_params
 
 
 def export_dehaze(args: argparse.Namespace) -> int:
+    from fogsight.model.modules import Dehaze
+
     from .exporter import export_dehaze as export
 
     params = load_params(args.params) if args.params else None
     out = args.out or default_model_path("dehaze")
-    path = export(out, params, params_source=str(args.params) if args.params else "defaults")
+    try:
+        hyper = {"patch": args.patch, "radius": args.radius, "eps": args.eps, "subsample": args.subsample}
+        Dehaze(**hyper)
+    except ValueError as error:
+        raise FogsightError(str(error)) from None
+    path = export(out, params, params_source=str(args.params) if args.params else "defaults", **hyper)
     print(f"wrote {path}", file=sys.stderr)
     return 0

@@ -28,6 +28,14 @@ def _add_export(sub) -> None:
     d = graphs.add_parser("dehaze", help="the dark-channel dehazing graph")
     d.add_argument("--out", default=None, help="ONNX file to write (default: the model cache)")
     d.add_argument("--params", default=None, help="params.json whose W_d, omega, t0 become the defaults")
+    d.add_argument(
+        "--patch", type=int, default=3, help="dark-channel patch side (3 as Shiau, 15 as He; default 3)"
+    )
+    d.add_argument("--radius", type=int, default=20, help="guided filter radius in pixels (default 20)")
+    d.add_argument("--eps", type=float, default=1e-3, help="guided filter regularisation (default 1e-3)")
+    d.add_argument(
+        "--subsample", type=int, default=4, help="fast guided filter factor, 1 = exact (default 4)"
+    )
     d.set_defaults(func=_handler("fogsight.export.cli:export_dehaze"))
 
 

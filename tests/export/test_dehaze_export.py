@@ -104,3 +104,27 @@ def test_export_bakes_params_as_defaults(tmp_path):
     dehazer = Dehazer(path, threads=1)
     assert dehazer.params == tuned
     assert dehazer.metadata["params_source"] == "params.json"
+
+
+def test_export_command_takes_he_patch_and_exact_guided_filter(tmp_path):
+    from fogsight.runtime.cli import main
+
+    out = tmp_path / "he.onnx"
+    argv = ["export", "dehaze", "--out", str(out), "--patch", "15", "--radius", "12", "--subsample", "1"]
+    assert main(argv) == 0
+    dehazer = Dehazer(out, threads=1)
+    assert dehazer.metadata["hyper"] == {"patch": 15, "radius": 12, "eps": 1e-3, "subsample": 1}
+    frame = hazy_scene(77, 103, seed=9)
+    ref = reference_dehaze(frame, *dehazer.params.as_dict().values(), patch=15, radius=12, subsample=1)
+    _assert_close(
+        list(dehazer(frame)),
+        [ref[k] for k in ("restored", "transmission", "atmospheric_light", "dark_channel")],
+        "patch 15, exact guided filter",
+    )
+
+
+def test_export_command_rejects_an_even_patch(tmp_path, capsys):
+    from fogsight.runtime.cli import main
+
+    assert main(["export", "dehaze", "--out", str(tmp_path / "x.onnx"), "--patch", "4"]) == 2
+    assert "odd" in capsys.readouterr().err

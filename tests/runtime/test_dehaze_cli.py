@@ -127,3 +127,13 @@ def test_runtime_refuses_models_it_does_not_understand(dehaze_model, tmp_path):
     (tmp_path / "junk.onnx").write_bytes(b"\x00\x01junk")
     with pytest.raises(FogsightError, match="not a loadable ONNX model"):
         Dehazer(tmp_path / "junk.onnx")
+
+
+def test_missing_cached_model_is_exported_first_on_a_host(dehaze_model, tmp_path, monkeypatch, capsys):
+    # dehaze_model has exported the graph in this process already, so this export is quick.
+    monkeypatch.setenv("FOGSIGHT_CACHE", str(tmp_path / "cache"))
+    image = _write(tmp_path / "a.png", hazy_scene(40, 40))
+    assert main(["dehaze", str(image), "--out", str(tmp_path / "o")]) == 0
+    assert "exporting the dehaze model" in capsys.readouterr().err
+    assert list((tmp_path / "cache" / "models").glob("dehaze-*.onnx"))
+    assert (tmp_path / "o" / "a.png").is_file()
