@@ -40,7 +40,8 @@ def machine_line() -> str:
             cpu = next(line.split(":", 1)[1].strip() for line in info if line.startswith("model name"))
     except (OSError, StopIteration):
         pass
-    return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.machine()}"
+    load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
+    return f"{cpu}, {os.cpu_count()} cores, {platform.system()} {platform.machine()}, load average {load}"
 
 
 def versions_line() -> str:
@@ -78,8 +79,7 @@ def bench_frame(width: int, height: int) -> np.ndarray:
 
 
 def bench_dehaze(args: argparse.Namespace) -> int:
-    from fogsight.model.dehaze import frame_to_image
-    from fogsight.model.modules import Dehaze
+    from fogsight.model.modules import Dehaze, DehazeFrame
 
     from .exporter import DEHAZE_PARAM_INPUTS, export_dehaze
     from .reference import reference_dehaze
@@ -108,8 +108,9 @@ def bench_dehaze(args: argparse.Namespace) -> int:
                 )
             )
 
-    module = Dehaze().eval()
-    scalars = [torch.tensor([v]) for v in (params.W_d, params.omega, params.t0)]
+    module = DehazeFrame(Dehaze()).eval()  # the graph that was exported
+    frame_tensor = torch.from_numpy(frame)
+    scalars = [torch.tensor(getattr(params, p)) for _, p in DEHAZE_PARAM_INPUTS]
     previous = torch.get_num_threads()
     for threads in sorted({1, cores}):
         torch.set_num_threads(threads)
@@ -117,7 +118,7 @@ def bench_dehaze(args: argparse.Namespace) -> int:
             rows.append(
                 (
                     f"torch eager, {threads} thread{'s' * (threads > 1)}",
-                    median_ms(lambda: module(frame_to_image(torch.from_numpy(frame)), *scalars), args.runs),
+                    median_ms(lambda: module(frame_tensor, *scalars), args.runs),
                 )
             )
     torch.set_num_threads(previous)
@@ -134,6 +135,10 @@ def bench_dehaze(args: argparse.Namespace) -> int:
     print(f"versions: {versions_line()}")
     for name, ms in rows:
         print(f"  {name:<28} {ms:8.2f} ms   {ms / base:6.2f}x the 1-thread ONNX time")
-    verdict = "met" if base <= 8.0 else "missed"
-    print(f"target <= 8 ms per 640x480 frame on 1 thread: {verdict} ({base:.2f} ms at {width}x{height})")
+    if (width, height) == (640, 480):
+        print(
+            f"target <= 8 ms per 640x480 frame on 1 thread: {'met' if base <= 8.0 else 'missed'} ({base:.2f} ms)"
+        )
+    else:
+        print("the target (<= 8 ms on 1 thread) is stated at 640x480")
     return 0
