@@ -136,9 +136,8 @@ def bench_dehaze(args: argparse.Namespace) -> int:
     for name, ms in rows:
         print(f"  {name:<28} {ms:8.2f} ms   {ms / base:6.2f}x the 1-thread ONNX time")
     if (width, height) == (640, 480):
-        print(
-            f"target <= 8 ms per 640x480 frame on 1 thread: {'met' if base <= 8.0 else 'missed'} ({base:.2f} ms)"
-        )
+        verdict = "met" if base <= 8.0 else "missed"
+        print(f"target <= 8 ms per 640x480 frame on 1 thread: {verdict} ({base:.2f} ms)")
     else:
         print("the target (<= 8 ms on 1 thread) is stated at 640x480")
     return 0
