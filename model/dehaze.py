@@ -82,18 +82,19 @@ def grey_levels(image: torch.Tensor) -> torch.Tensor:
     Returns:
         (B, 1, H, W) float holding integers 0..255.
     """
-    return luma_levels((image.detach() * 255.0).round())
+    return levels_from_luma(luma_permille((image.detach() * 255.0).round()))
 
 
-def luma_levels(levels: torch.Tensor) -> torch.Tensor:
-    """floor((299 R + 587 G + 114 B + 500) / 1000) of integer channel levels (exact in float32).
+def levels_from_luma(luma: torch.Tensor) -> torch.Tensor:
+    """floor((luma + 500) / 1000): grey levels from `luma_permille` of integer levels (exact in float32:
+    the float 0.001 lies above 1/1000, and a non-multiple of 1000 is 0.001 away from the next level).
 
     Args:
-        levels: (B, 3, H, W) float holding integers 0..255.
+        luma: (B, 1, H, W) float holding integers.
     Returns:
         (B, 1, H, W) float holding integers 0..255.
     """
-    return torch.floor((luma_permille(levels) + 500.0) * (1.0 / 1000.0))
+    return torch.floor((luma + 500.0) * (1.0 / 1000.0))
 
 
 def luma_permille(levels: torch.Tensor) -> torch.Tensor:
@@ -346,7 +347,7 @@ def recover_frame(levels: torch.Tensor, transmission: torch.Tensor, light: torch
 def transmission_and_light(
     image: torch.Tensor,
     dark: torch.Tensor,
-    levels: torch.Tensor,
+    luma: torch.Tensor,
     guide: torch.Tensor,
     w_d: torch.Tensor,
     omega: torch.Tensor,
@@ -360,18 +361,19 @@ def transmission_and_light(
 
     Otsu's histogram is taken over every second pixel in both directions (a quarter of the frame:
     the threshold moves by a level or so, and the histogram is the costliest single step on the
-    device); the bright/dark split itself is made on every pixel.
+    device); the bright/dark split itself is made on every pixel, as grey level > T ⟺
+    299 R + 587 G + 114 B ≥ 1000·T + 500 on the integer levels.
 
     Args:
-        image: (1, 3, H, W); dark: (1, 1, H, W) its dark channel; levels: (1, 1, H, W) its integer
-        grey levels; guide: (1, 1, H, W) its grey image in [0, 1].
+        image: (1, 3, H, W); dark: (1, 1, H, W) its dark channel; luma: (1, 1, H, W) `luma_permille`
+        of its integer levels; guide: (1, 1, H, W) its grey image in [0, 1].
         w_d, omega: (P,).
         full_scale: the value of white in `image` (1, or 255 for integer levels).
     Returns:
         transmission (P, 1, H, W) in [0, 1] and atmospheric light (P, 3) in the units of `image`.
     """
-    threshold = otsu_threshold(levels[:, :, ::2, ::2])
-    bright = (levels > threshold.reshape(-1, 1, 1, 1)).to(image.dtype)
+    threshold = otsu_threshold(levels_from_luma(luma[:, :, ::2, ::2]))
+    bright = (luma >= 1000.0 * threshold.reshape(-1, 1, 1, 1) + 500.0).to(image.dtype)
     light = atmospheric_light(image, dark, bright, w_d)
     raw = raw_transmission(image, light, omega, patch, stride=subsample, full_scale=full_scale)
     return guided_filter(guide, raw, radius, eps, subsample).clamp(0.0, 1.0), light
@@ -398,7 +400,16 @@ def dehaze(
     """
     dark = dark_channel(image, patch)
     transmission, light = transmission_and_light(
-        image, dark, grey_levels(image), grey(image), w_d, omega, patch, radius, eps, subsample
+        image,
+        dark,
+        luma_permille((image.detach() * 255.0).round()),
+        grey(image),
+        w_d,
+        omega,
+        patch,
+        radius,
+        eps,
+        subsample,
     )
     return DehazeResult(recover(image, transmission, light, t0), transmission, light, dark)
 
@@ -428,11 +439,9 @@ def dehaze_frame(
     # Everything in levels 0..255: the transmission is a ratio, so only the outputs are rescaled.
     planes = frame.permute(2, 0, 1).unsqueeze(0).to(torch.float32)
     dark_levels = min_filter(channel_min(planes), patch)
-    weighted = luma_permille(planes)
-    levels = torch.floor((weighted + 500.0) * (1.0 / 1000.0))
-    guide = weighted * (1.0 / 255000.0)
+    luma = luma_permille(planes)
     transmission, light = transmission_and_light(
-        planes, dark_levels, levels, guide, w_d, omega, patch, radius, eps, subsample, full_scale=255.0
+        planes, dark_levels, luma, luma * (1.0 / 255000.0), w_d, omega, patch, radius, eps, subsample, 255.0
     )
     restored = recover_frame(planes, transmission, light, t0)
     return restored, transmission, light / 255.0, dark_levels / 255.0
