@@ -1,0 +1,94 @@
+"""Temporal integration of the per-frame estimates (numpy only): the horizon and the inflection row.
+
+Negru & Nedevschi integrate the vanishing point over N frames by its consensus score; a single frame's
+inflection point is noisy (a vehicle, a shadow, a missed band), so it is filtered too. Both hold their
+value through frames that give no estimate, and say how old that value is.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Horizon:
+    row: float  # v_h, px
+    consensus: float  # the consensus score of the vanishing point it came from (0: the calibration)
+    from_calibration: bool
+    age_frames: int  # frames since the chosen vanishing point was seen
+
+
+class HorizonFilter:
+    """v_h from the vanishing point with the highest consensus score among the last `window` frames.
+
+    Until a frame gives a vanishing point with a score of at least `min_consensus`, the horizon is the
+    calibrated one (v_h = v0 − α·tan θ). A frame without a vanishing point still counts as a frame,
+    so an old estimate leaves the window after `window` frames.
+    """
+
+    def __init__(self, calibrated_row: float, window: int = 75, min_consensus: float = 3.0):
+        if window < 1:
+            raise ValueError(f"window must be at least 1 frame, got {window}")
+        self.calibrated_row = float(calibrated_row)
+        self.min_consensus = float(min_consensus)
+        self._seen: deque[tuple[int, float, float]] = deque()  # (frame, score, row)
+        self._window = window
+        self._frame = -1
+
+    def update(self, row: float | None, consensus: float | None) -> Horizon:
+        """Feed one frame's vanishing-point row and consensus score (None when it found none)."""
+        self._frame += 1
+        while self._seen and self._seen[0][0] <= self._frame - self._window:
+            self._seen.popleft()
+        if _finite(row) and _finite(consensus) and consensus >= self.min_consensus:
+            self._seen.append((self._frame, float(consensus), float(row)))
+        if not self._seen:
+            return Horizon(self.calibrated_row, 0.0, True, 0)
+        # Highest score wins; on equal scores the newer one.
+        frame, score, best_row = max(self._seen, key=lambda seen: (seen[1], seen[0]))
+        return Horizon(best_row, score, False, self._frame - frame)
+
+
+@dataclass(frozen=True)
+class Inflection:
+    row: float | None  # filtered v_i, px; None until a first valid value
+    valid_in_window: int  # how many of the last values were valid
+    age_frames: int  # frames since the last valid per-frame value (0: this frame)
+
+
+class InflectionFilter:
+    """Median of the last `window` valid per-frame inflection rows.
+
+    Robust to outliers (the median) and to missing frames (they are skipped, and the estimate holds);
+    after `max_hold` frames without a valid value the estimate is dropped, since the fog may have
+    changed.
+    """
+
+    def __init__(self, window: int = 15, max_hold: int = 125):
+        if window < 1 or max_hold < 1:
+            raise ValueError(f"window and max_hold must be at least 1, got {window}, {max_hold}")
+        self._values: deque[float] = deque(maxlen=window)
+        self._max_hold = max_hold
+        self._age = 0
+
+    def update(self, row: float | None) -> Inflection:
+        """Feed one frame's inflection row (None or NaN when the frame gave none)."""
+        if _finite(row):
+            self._values.append(float(row))
+            self._age = 0
+        else:
+            self._age += 1
+            if self._age > self._max_hold:
+                self._values.clear()
+        if not self._values:
+            return Inflection(None, 0, self._age)
+        ordered = sorted(self._values)
+        middle = len(ordered) // 2
+        median = ordered[middle] if len(ordered) % 2 else 0.5 * (ordered[middle - 1] + ordered[middle])
+        return Inflection(median, len(ordered), self._age)
+
+
+def _finite(value: float | None) -> bool:
+    return value is not None and math.isfinite(value)
