@@ -1,0 +1,50 @@
+"""The restoration quality indicators on cases whose answer is known."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fogsight.model.quality import blind_contrast, psnr, ssim, visible_edges
+
+from ..conftest import hazy_scene
+
+
+def _squares(contrast: float) -> np.ndarray:
+    image = np.full((64, 64, 3), 120, np.uint8)
+    image[16:48, 16:48] = int(120 * (1 + contrast))
+    return image
+
+
+def test_a_step_above_five_percent_is_a_visible_edge_and_below_is_not():
+    assert visible_edges(_squares(0.2)[..., 0].astype(np.float32) / 255).sum() > 0
+    assert visible_edges(_squares(0.02)[..., 0].astype(np.float32) / 255).sum() == 0
+
+
+def test_contrast_stretch_reveals_edges_and_raises_gradients():
+    hazy = hazy_scene(96, 128, seed=1)
+    stretched = np.clip((hazy.astype(np.float32) - 150) * 3 + 128, 0, 255).astype(np.uint8)
+    scores = blind_contrast(hazy, stretched)
+    assert scores["e"] > 0 and scores["r"] > 1.5
+    assert scores["sigma_percent"] > 0  # the stretch clips some pixels to black or white
+
+
+def test_identity_changes_nothing():
+    image = hazy_scene(40, 50)
+    scores = blind_contrast(image, image)
+    assert scores["e"] == 0 and scores["r"] == pytest.approx(1.0) and scores["sigma_percent"] == 0
+
+
+def test_psnr_and_ssim_of_identical_and_of_noisy_images():
+    image = hazy_scene(48, 64)
+    assert psnr(image, image) == math.inf and ssim(image, image) == pytest.approx(1.0)
+    noisy = np.clip(image + np.random.default_rng(0).normal(0, 10, image.shape), 0, 255).astype(np.uint8)
+    assert 25 < psnr(image, noisy) < 32
+    assert 0.2 < ssim(image, noisy) < 0.99
+
+
+def test_sizes_must_match():
+    with pytest.raises(ValueError):
+        blind_contrast(hazy_scene(10, 10), hazy_scene(12, 10))
