@@ -243,7 +243,8 @@ def raw_transmission(
 
 
 def box_mean(x: torch.Tensor, size: int) -> torch.Tensor:
-    """Mean over a size×size window, reflect-101 borders, as two depthwise 1D convolutions.
+    """Mean over a size×size window, reflect-101 borders, as two 1D average pools (faster than
+    depthwise convolutions both in torch and in onnxruntime).
 
     Args:
         x: (N, C, h, w) with h, w > size // 2.
@@ -251,10 +252,9 @@ def box_mean(x: torch.Tensor, size: int) -> torch.Tensor:
     Returns:
         (N, C, h, w).
     """
-    r, channels = size // 2, x.shape[1]
-    taps = torch.full((channels, 1, 1, size), 1.0 / size, dtype=x.dtype, device=x.device)
-    x = F.conv2d(F.pad(x, (r, r, 0, 0), mode="reflect"), taps, groups=channels)
-    return F.conv2d(F.pad(x, (0, 0, r, r), mode="reflect"), taps.transpose(2, 3), groups=channels)
+    r = size // 2
+    x = F.avg_pool2d(F.pad(x, (r, r, 0, 0), mode="reflect"), kernel_size=(1, size), stride=1)
+    return F.avg_pool2d(F.pad(x, (0, 0, r, r), mode="reflect"), kernel_size=(size, 1), stride=1)
 
 
 def subsample_grid(x: torch.Tensor, subsample: int) -> torch.Tensor:
