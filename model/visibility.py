@@ -1,0 +1,880 @@
+"""Daytime fog detection and meteorological visibility from one frame (Negru & Nedevschi 2014, after
+Hautière et al. 2006): the per-frame graph.
+
+Pure tensor functions, export-safe by construction (no unfold, no linalg.solve, no Python branch on a
+tensor's value; sizes are Python ints, tunable thresholds are tensors; every log, sqrt and division is
+guarded). A frame without lines, without a road band or without an inflection point gives finite
+outputs and a cleared flag, never an exception or a NaN.
+
+Conventions are those of `fogsight.runtime.camera`: rows v grow downwards and are indexed at pixel
+centres, α is the focal length in pixels, (u0, v0) the principal point, θ the pitch (positive looking
+down), H the mount height. On a flat road a row v > v_h images the road at d(v) = λ / (v − v_h),
+λ = αH / cos θ, and Koschmieder's law
+
+    I(d) = R·e^(−kd) + A∞·(1 − e^(−kd))                                                   (K)
+
+puts the inflection point of I(v) at v_i = v_h + kλ/2, so k = 2(v_i − v_h)/λ and d_vis = 3/k.
+
+The steps:
+1. `frame_grey`: BT.601 grey levels of the uint8 RGB frame;
+2. `canny_deriche`: Deriche's smoothing and derivative filters as truncated FIR kernels, non-maximum
+   suppression, double threshold, hysteresis as a bounded number of constrained dilations;
+3. `hough_accumulator`, `hough_lines`, `refine_lines`: a (θ, ρ) accumulator over the edge pixels of
+   the lower half, its m highest peaks, each refined by a total least squares fit to its pixels;
+4. `vanishing_point`: all pairs of the m lines, consensus within r pixels, centroid of the best set
+   (its row is the horizon v_h, searched within a few degrees of pitch of the calibrated horizon);
+5. `grow_region`: the road region grown upward from a seed at the bottom, one `scan` over the rows;
+6. `widest_band`: the widest vertical band crossing the region from bottom to top;
+7. `band_profile`, `monotone_profile`, `inflection`: the band's per-row median, smoothed monotone,
+   the maxima of its derivative, a Koschmieder fit per maximum, the best fit's row v_i;
+8. `visibility_from_rows`: fog flag, k and d_vis with θ taken from the horizon row.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import torch
+import torch.nn.functional as F
+from torch._higher_order_ops import scan
+
+from .dehaze import luma_permille
+
+# Smallest denominators (pixels, grey levels², …): every division of the graph is guarded by one.
+EPS = 1e-6
+# Stand-in for +∞ inside the graph (grey levels, pixels): finite, so masks can multiply it.
+BIG = 1e6
+# Steps of the running extrema (`running_max_down`): 2^14 covers the exporter's largest frame side.
+_PREFIX_STEPS = 14
+
+
+class Edges(NamedTuple):
+    edges: torch.Tensor  # (H, W) float 1.0 on an edge pixel, 0.0 elsewhere
+    gx: torch.Tensor  # (H, W) horizontal derivative, grey levels per pixel
+    gy: torch.Tensor  # (H, W) vertical derivative (positive downwards), grey levels per pixel
+    magnitude: torch.Tensor  # (H, W) gradient magnitude, grey levels per pixel
+
+
+class Lines(NamedTuple):
+    theta: torch.Tensor  # (m,) normal angle in [0, π), radians
+    rho: torch.Tensor  # (m,) signed distance from the frame centre, pixels
+    votes: torch.Tensor  # (m,) accumulator count
+    valid: torch.Tensor  # (m,) 1.0 for a line with at least n votes
+
+
+class VanishingPoint(NamedTuple):
+    u: torch.Tensor  # () column, pixels
+    v: torch.Tensor  # () row, pixels
+    score: torch.Tensor  # () number of lines in the consensus set (0 when no pair intersects)
+
+
+class Band(NamedTuple):
+    left: torch.Tensor  # () first column, int64
+    right: torch.Tensor  # () last column, int64
+    top: torch.Tensor  # () highest row every band column reaches from the bottom, int64
+    found: torch.Tensor  # () 1.0 when a band exists
+
+
+class Inflection(NamedTuple):
+    row: torch.Tensor  # () v_i, pixels (sub-pixel)
+    error: torch.Tensor  # () mean squared residual of the fit, grey levels²
+    road: torch.Tensor  # () fitted intrinsic road luminance R, grey levels
+    airlight: torch.Tensor  # () fitted A∞, grey levels
+    found: torch.Tensor  # () 1.0 when a candidate below the horizon was fitted
+
+
+# -- 1. grey --------------------------------------------------------------------------------------
+
+
+def frame_grey(frame: torch.Tensor) -> torch.Tensor:
+    """Grey levels Y = 0.299 R + 0.587 G + 0.114 B of the camera frame (not rounded).
+
+    Args:
+        frame: (H, W, 3) uint8 RGB.
+    Returns:
+        (H, W) float32 in [0, 255].
+    """
+    planes = frame.permute(2, 0, 1).unsqueeze(0).to(torch.float32)
+    return (luma_permille(planes) * (1.0 / 1000.0)).reshape(frame.shape[0], frame.shape[1])
+
+
+# -- 2. edges -------------------------------------------------------------------------------------
+
+
+def deriche_radius(alpha: float, tail: float = 1e-3) -> int:
+    """Half-length of the truncated kernels: the smallest r with (1 + αr)·e^(−αr) < tail."""
+    r = 1
+    while (1.0 + alpha * r) * math.exp(-alpha * r) >= tail:
+        r += 1
+    return r
+
+
+def deriche_kernels(alpha: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Deriche's optimal edge filters (Deriche 1987) as closed-form impulse responses, truncated.
+
+    Smoothing f(x) = c₀·(1 + α|x|)·e^(−α|x|), normalised to Σ f = 1; derivative (as a correlation
+    weight) g(x) = c₁·x·e^(−α|x|), normalised to Σ x·g(x) = 1 so that a ramp of slope 1 gives 1.
+
+    Args:
+        alpha: Deriche's α (larger is sharper); the kernels have 2·deriche_radius(α) + 1 taps.
+    Returns:
+        smoothing (2r + 1,), derivative (2r + 1,), float32.
+    """
+    r = deriche_radius(alpha)
+    x = torch.arange(-r, r + 1, dtype=torch.float64)
+    decay = torch.exp(-alpha * x.abs())
+    smooth = (1.0 + alpha * x.abs()) * decay
+    deriv = x * decay
+    return (smooth / smooth.sum()).float(), (deriv / (x * deriv).sum()).float()
+
+
+def deriche_gradient(grey: torch.Tensor, alpha: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Separable Deriche gradient: gx = g_u ∗ f_v ∗ I, gy = g_v ∗ f_u ∗ I (replicate borders).
+
+    One horizontal convolution with the rows as the batch (a 1D convolution: faster in onnxruntime
+    than a 1×n 2D one) gives f_u∗I and g_u∗I as two channels, one grouped vertical convolution
+    finishes both.
+
+    Args:
+        grey: (H, W) grey levels.
+    Returns:
+        gx, gy (H, W), grey levels per pixel (gy positive downwards).
+    """
+    smooth, deriv = deriche_kernels(alpha)
+    r = (smooth.numel() - 1) // 2
+    height, width = grey.shape[0], grey.shape[1]
+    horizontal = torch.stack([smooth, deriv]).reshape(2, 1, -1).to(grey.device)
+    vertical = torch.stack([deriv, smooth]).reshape(2, 1, -1, 1).to(grey.device)
+    x = F.pad(grey.reshape(1, 1, height, width), (r, r, r, r), mode="replicate")
+    x = F.conv1d(x.reshape(height + 2 * r, 1, width + 2 * r), horizontal)  # (H + 2r, 2, W): f_u∗I, g_u∗I
+    x = x.permute(1, 0, 2).reshape(1, 2, height + 2 * r, width)
+    x = F.conv2d(x, vertical, groups=2)  # (1, 2, H, W): g_v∗f_u∗I = gy, f_v∗g_u∗I = gx
+    return x[0, 1], x[0, 0]
+
+
+def _shifted(x: torch.Tensor, dv: int, du: int) -> torch.Tensor:
+    """x[v + dv, u + du] for each (v, u), zero outside the frame. x: (H + 2, W + 2) zero-padded."""
+    height, width = x.shape[0] - 2, x.shape[1] - 2
+    return x[1 + dv : 1 + dv + height, 1 + du : 1 + du + width]
+
+
+def non_maximum_suppression(gx: torch.Tensor, gy: torch.Tensor, magnitude: torch.Tensor) -> torch.Tensor:
+    """Canny's thinning: keep a pixel whose magnitude is a maximum along its gradient direction.
+
+    The direction is quantised to 0°, 45°, 90°, 135° by comparing |gy| with tan(22.5°)·|gx| and
+    tan(67.5°)·|gx| (no atan); a pixel survives when its magnitude is > the neighbour behind it and
+    ≥ the one ahead (one pixel of a plateau survives).
+
+    Args:
+        gx, gy, magnitude: (H, W).
+    Returns:
+        (H, W) bool, True where the pixel is a directional maximum.
+    """
+    padded = F.pad(magnitude.unsqueeze(0), (1, 1, 1, 1)).squeeze(0)
+    ax, ay = gx.abs(), gy.abs()
+    horizontal = ay <= 0.41421356 * ax  # gradient along u: compare left/right
+    vertical = ay >= 2.41421356 * ax
+    diagonal = ~(horizontal | vertical)
+    same_sign = (gx * gy) > 0  # gradient towards (+u, +v): the ↘ diagonal
+    pairs = (
+        (horizontal, (0, -1), (0, 1)),
+        (vertical, (-1, 0), (1, 0)),
+        (diagonal & same_sign, (-1, -1), (1, 1)),
+        (diagonal & ~same_sign, (-1, 1), (1, -1)),
+    )
+    keep = None
+    for sector, behind, ahead in pairs:
+        is_max = sector & (magnitude > _shifted(padded, *behind)) & (magnitude >= _shifted(padded, *ahead))
+        keep = is_max if keep is None else keep | is_max
+    return keep
+
+
+def hysteresis(strong: torch.Tensor, weak: torch.Tensor, rounds: int) -> torch.Tensor:
+    """Canny's hysteresis as `rounds` constrained dilations: E ← weak · dilate₃ₓ₃(E), from E = strong.
+
+    Exact for weak chains reaching at most `rounds` pixels from a strong pixel.
+
+    Args:
+        strong, weak: (H, W) float 0/1, strong ⊆ weak.
+    Returns:
+        (H, W) float 0/1.
+    """
+    edges = strong.unsqueeze(0).unsqueeze(0)
+    weak = weak.unsqueeze(0).unsqueeze(0)
+    for _ in range(rounds):
+        edges = F.max_pool2d(edges, kernel_size=3, stride=1, padding=1) * weak
+    return edges.squeeze(0).squeeze(0)
+
+
+def canny_deriche(
+    grey: torch.Tensor, alpha: float, low: torch.Tensor, high: torch.Tensor, rounds: int
+) -> Edges:
+    """Canny-Deriche edges: Deriche gradient, non-maximum suppression, double threshold, hysteresis.
+
+    Args:
+        grey: (H, W) grey levels.
+        alpha: Deriche's α.
+        low, high: () thresholds on the gradient magnitude, grey levels per pixel.
+        rounds: hysteresis dilations.
+    Returns:
+        Edges.
+    """
+    gx, gy = deriche_gradient(grey, alpha)
+    magnitude = torch.sqrt(gx * gx + gy * gy + EPS)
+    thin = non_maximum_suppression(gx, gy, magnitude)
+    strong = (thin & (magnitude > high)).to(grey.dtype)
+    weak = (thin & (magnitude > low)).to(grey.dtype)
+    return Edges(hysteresis(strong, weak, rounds), gx, gy, magnitude)
+
+
+# -- 3. lines -------------------------------------------------------------------------------------
+
+
+class EdgePixels(NamedTuple):
+    x: torch.Tensor  # (E,) column − (W − 1)/2, pixels
+    y: torch.Tensor  # (E,) row − (H − 1)/2, pixels
+    normal: torch.Tensor  # (E,) gradient direction folded into [0, π), radians
+
+
+def edge_pixels(edges: Edges, from_row: torch.Tensor) -> EdgePixels:
+    """The edge pixels in rows ≥ from_row (nonzero()), in frame-centre coordinates, with the normal of
+    the line through each (its gradient direction).
+
+    Args:
+        edges: Edges of the frame; from_row: () int64.
+    Returns:
+        EdgePixels of E pixels (E data-dependent).
+    """
+    height, width = edges.edges.shape[0], edges.edges.shape[1]
+    rows = torch.arange(height, device=edges.edges.device).reshape(-1, 1)
+    lower = edges.edges * (rows >= from_row).to(edges.edges.dtype)
+    where = torch.nonzero(lower.reshape(-1) > 0.5).reshape(-1)  # (E,) flat pixel indices
+    gx = edges.gx.reshape(-1).index_select(0, where)
+    gy = edges.gy.reshape(-1).index_select(0, where)
+    v = torch.div(where, width, rounding_mode="floor")
+    u = where - v * width
+    normal = torch.atan2(gy, gx)
+    normal = normal + math.pi * (normal < 0).to(normal.dtype)
+    return EdgePixels(
+        u.to(torch.float32) - (width - 1) * 0.5, v.to(torch.float32) - (height - 1) * 0.5, normal
+    )
+
+
+def hough_accumulator(
+    pixels: EdgePixels, theta_bins: int, rho_bins: int, spread: int, diagonal
+) -> torch.Tensor:
+    """Hough votes of edge pixels into a fixed (θ, ρ) grid.
+
+    A line is x·cos θ + y·sin θ = ρ in the frame-centre coordinates of `edge_pixels`, θ ∈ [0, π);
+    ρ is normalised by the diagonal D: bin ⌊(ρ/D + 1/2)·rho_bins⌋. Each edge pixel votes only for the
+    2·spread + 1 θ bins around its gradient direction (the normal of the line through it), which
+    removes the votes that can never form a peak. The votes are a scatter_add into the flattened grid.
+
+    Args:
+        pixels: from `edge_pixels`.
+        theta_bins, rho_bins: grid size (θ bin width π/theta_bins).
+        spread: θ bins voted on either side of the gradient's.
+        diagonal: () D, pixels.
+    Returns:
+        (theta_bins, rho_bins) float32 votes.
+    """
+    centre_bin = torch.floor(pixels.normal * (theta_bins / math.pi) + 0.5).to(torch.int64)
+    offsets = torch.arange(-spread, spread + 1, device=pixels.x.device).reshape(1, -1)
+    bins = centre_bin.reshape(-1, 1) + offsets  # (E, 2s + 1)
+    bins = bins - torch.div(bins, theta_bins, rounding_mode="floor") * theta_bins
+    theta = bins.to(torch.float32) * (math.pi / theta_bins)
+    rho = pixels.x.reshape(-1, 1) * torch.cos(theta) + pixels.y.reshape(-1, 1) * torch.sin(theta)
+    rho_bin = torch.floor((rho / diagonal + 0.5) * rho_bins).clamp(0, rho_bins - 1).to(torch.int64)
+    index = (bins * rho_bins + rho_bin).reshape(-1)
+    votes = torch.zeros(theta_bins * rho_bins, dtype=torch.float32, device=pixels.x.device)
+    votes = votes.scatter_add(0, index, torch.ones_like(index, dtype=torch.float32))
+    return votes.reshape(theta_bins, rho_bins)
+
+
+def refine_lines(lines: Lines, pixels: EdgePixels, distance: torch.Tensor, angle: float) -> Lines:
+    """Total least squares fit of each line to its edge pixels (the accumulator's bins are coarse).
+
+    A pixel supports a line when it lies within `distance` px of it and its normal is within `angle`
+    rad of the line's (modulo π). The refined line passes through the supporters' centroid along the
+    principal axis of their scatter: direction φ = ½·atan2(2·s_xy, s_xx − s_yy), normal θ = φ + π/2.
+    A line with fewer than 2 supporters keeps its accumulator values.
+
+    Args:
+        lines: (m,) from `hough_lines`; pixels: from `edge_pixels`.
+        distance: () pixels; angle: radians.
+    Returns:
+        Lines with refined θ, ρ (same votes and validity).
+    """
+    cos, sin = torch.cos(lines.theta).reshape(1, -1), torch.sin(lines.theta).reshape(1, -1)
+    x, y = pixels.x.reshape(-1, 1), pixels.y.reshape(-1, 1)
+    off = (x * cos + y * sin - lines.rho.reshape(1, -1)).abs()  # (E, m)
+    turn = (pixels.normal.reshape(-1, 1) - lines.theta.reshape(1, -1)).abs()
+    turn = torch.minimum(turn, math.pi - turn)
+    w = ((off <= distance) & (turn <= angle)).to(x.dtype)
+    n = w.sum(dim=0)
+    scale = 1.0 / n.clamp_min(1.0)
+    mx, my = (w * x).sum(dim=0) * scale, (w * y).sum(dim=0) * scale
+    dx, dy = x - mx.reshape(1, -1), y - my.reshape(1, -1)
+    sxx, syy, sxy = (w * dx * dx).sum(dim=0), (w * dy * dy).sum(dim=0), (w * dx * dy).sum(dim=0)
+    theta = 0.5 * torch.atan2(2.0 * sxy, sxx - syy) + math.pi / 2  # in (0, π]
+    theta = theta - math.pi * (theta >= math.pi).to(theta.dtype)
+    rho = mx * torch.cos(theta) + my * torch.sin(theta)
+    ok = (n >= 2).to(x.dtype)
+    return Lines(
+        ok * theta + (1.0 - ok) * lines.theta, ok * rho + (1.0 - ok) * lines.rho, lines.votes, lines.valid
+    )
+
+
+def hough_lines(
+    votes: torch.Tensor,
+    height: int,
+    width: int,
+    lines: int,
+    nms: int,
+    min_votes: torch.Tensor,
+    min_angle_deg: float,
+) -> Lines:
+    """The `lines` highest peaks of the accumulator: max-pool non-maximum suppression, top-k, ≥ n votes.
+
+    Lines within min_angle_deg of the horizontal (normal near π/2: the horizon, the ends of dashes,
+    the roofs) carry no vanishing-point information and are left out.
+
+    Args:
+        votes: (theta_bins, rho_bins) accumulator.
+        height, width: frame size (symbolic ints allowed).
+        lines: m, peaks returned.
+        nms: odd side of the suppression window in bins.
+        min_votes: () n, the least votes of a valid line.
+    Returns:
+        Lines with (m,) tensors in the frame-centre coordinates of `hough_accumulator`.
+    """
+    theta_bins, rho_bins = votes.shape[0], votes.shape[1]
+    theta = torch.arange(theta_bins, dtype=torch.float32, device=votes.device) * (math.pi / theta_bins)
+    steep = ((theta - math.pi / 2).abs() >= math.radians(min_angle_deg)).to(votes.dtype)
+    votes = votes * steep.reshape(-1, 1)
+    grid = votes.reshape(1, 1, theta_bins, rho_bins)
+    local = F.max_pool2d(grid, kernel_size=(1, nms), stride=1, padding=(0, nms // 2))
+    local = F.max_pool2d(local, kernel_size=(nms, 1), stride=1, padding=(nms // 2, 0))
+    peak = (grid >= local).to(votes.dtype)
+    best, index = torch.topk((grid * peak).reshape(-1), lines)
+    theta_index = torch.div(index, rho_bins, rounding_mode="floor")
+    rho_index = index - theta_index * rho_bins
+    diagonal = (votes.new_tensor(0.0) + height * height + width * width).sqrt()
+    rho = ((rho_index.to(torch.float32) + 0.5) / rho_bins - 0.5) * diagonal
+    valid = (best >= min_votes.clamp_min(1.0)).to(votes.dtype)
+    return Lines(theta_index.to(torch.float32) * (math.pi / theta_bins), rho, best, valid)
+
+
+# -- 4. vanishing point ---------------------------------------------------------------------------
+
+
+def _pairs(m: int) -> tuple[list[int], list[int]]:
+    first = [i for i in range(m) for j in range(i + 1, m)]
+    second = [j for i in range(m) for j in range(i + 1, m)]
+    return first, second
+
+
+def _intersections(lines: Lines, first: list[int], second: list[int], min_angle: float):
+    """(P,) x, y of the pairs' intersections and (P,) 1.0 where both lines are valid and not parallel."""
+    i = torch.tensor(first, dtype=torch.int64, device=lines.theta.device)
+    j = torch.tensor(second, dtype=torch.int64, device=lines.theta.device)
+    ci, si, ri = torch.cos(lines.theta[i]), torch.sin(lines.theta[i]), lines.rho[i]
+    cj, sj, rj = torch.cos(lines.theta[j]), torch.sin(lines.theta[j]), lines.rho[j]
+    det = ci * sj - si * cj  # sin(θj − θi)
+    ok = (det.abs() >= math.sin(min_angle)).to(det.dtype) * lines.valid[i] * lines.valid[j]
+    safe = det + (1.0 - ok)  # 1 where the pair is not used
+    x = (ri * sj - rj * si) / safe * ok
+    y = (ci * rj - cj * ri) / safe * ok
+    return x, y, ok, i, j
+
+
+def vanishing_point(
+    lines: Lines,
+    height: int,
+    width: int,
+    radius: torch.Tensor,
+    row_min: torch.Tensor,
+    row_max: torch.Tensor,
+    min_pair_angle_deg: float = 5.0,
+) -> VanishingPoint:
+    """Vanishing point of the road lines, deterministic RANSAC over all pairs of the m lines.
+
+    For each pair (not parallel, both valid) its intersection's consensus set is the valid lines
+    passing within `radius` px of it; the pair with the largest set wins (the first on a tie), and
+    the vanishing point is the centroid of the pairwise intersections of that set's lines. An
+    intersection outside the rows [row_min, row_max] (where the horizon can be) is not a candidate.
+
+    Args:
+        lines: m lines from `hough_lines`.
+        radius: () r, pixels.
+        row_min, row_max: () rows, pixels.
+    Returns:
+        VanishingPoint in pixel coordinates (score 0 and the frame centre when no pair qualifies).
+    """
+    m = lines.theta.shape[0]
+    first, second = _pairs(m)
+    x, y, ok, _, _ = _intersections(lines, first, second, math.radians(min_pair_angle_deg))
+    row = y + (height - 1) * 0.5
+    inside = ((row >= row_min) & (row <= row_max)).to(x.dtype)
+    ok = ok * inside
+    cos, sin = torch.cos(lines.theta), torch.sin(lines.theta)
+    # (P, m) distance of every line from every intersection.
+    distance = (x.reshape(-1, 1) * cos.reshape(1, -1) + y.reshape(-1, 1) * sin.reshape(1, -1)) - lines.rho
+    members = (distance.abs() <= radius).to(x.dtype) * lines.valid.reshape(1, -1) * ok.reshape(-1, 1)
+    count = members.sum(dim=1)
+    best = torch.argmax(count)
+    chosen = members.index_select(0, best.reshape(1)).reshape(m)  # (m,) the consensus set
+    i = torch.tensor(first, dtype=torch.int64, device=x.device)
+    j = torch.tensor(second, dtype=torch.int64, device=x.device)
+    weight = ok * chosen[i] * chosen[j]
+    total = weight.sum()
+    scale = 1.0 / total.clamp_min(1.0)
+    u = (x * weight).sum() * scale + (width - 1) * 0.5
+    v = (y * weight).sum() * scale + (height - 1) * 0.5
+    score = count.max() * (total > 0).to(x.dtype)
+    return VanishingPoint(u, v, score)
+
+
+# -- 5. region growing ----------------------------------------------------------------------------
+
+
+def growth_conditions(
+    grey: torch.Tensor,
+    edges: torch.Tensor,
+    seed_u: torch.Tensor,
+    seed_half_width: torch.Tensor,
+    seed_rows: int,
+    seed_tolerance: torch.Tensor,
+    step_tolerance: torch.Tensor,
+) -> torch.Tensor:
+    """Where a pixel may join the region (when one of the 3 pixels below it is in the region).
+
+    C[v, u] = 1 when (v, u) is not an edge, |I(v, u) − I_seed| < seed_tolerance and
+    |I(v, u) − I(v + 1, u)| < step_tolerance (similar to the pixel below). The seed is the bottom of
+    the road: the columns |u − seed_u| ≤ seed_half_width of the last row, whose conditions are kept
+    only there (the row below the frame counts as inside the region); I_seed is the mean grey level
+    of the seed columns over the last seed_rows rows.
+
+    Args:
+        grey: (H, W) grey levels; edges: (H, W) float 0/1.
+        seed_u, seed_half_width: () columns, pixels.
+    Returns:
+        (H, W) float 0/1.
+    """
+    height, width = grey.shape[0], grey.shape[1]
+    columns = torch.arange(width, dtype=grey.dtype, device=grey.device)
+    window = ((columns - seed_u).abs() <= seed_half_width.clamp_min(0.0)).to(grey.dtype)  # (W,)
+    bottom = grey[height - seed_rows :]
+    seed = (bottom * window).sum() / (window.sum() * seed_rows).clamp_min(1.0)
+    below = torch.cat([grey[1:], grey[height - 1 :]], dim=0)  # the last row compares with itself
+    similar = ((below - grey).abs() < step_tolerance) & ((grey - seed).abs() < seed_tolerance)
+    rows = torch.arange(height, device=grey.device).reshape(-1, 1)
+    last = (rows == height - 1).to(grey.dtype)
+    start = (1.0 - last) + last * window.reshape(1, -1)  # the seed columns on the last row
+    return (1.0 - edges) * similar.to(grey.dtype) * start
+
+
+def grow_region(conditions: torch.Tensor) -> torch.Tensor:
+    """Region growing upward: R[v] = C[v] · dilate₃(R[v + 1]), R[H] = 1 (the row below the frame).
+
+    One `scan` over the rows from the bottom (one ONNX Scan, H and W dynamic, exact). Inside the
+    body the dilation kernel is created there, the carry is returned contiguous and the initial carry
+    is a fresh ones tensor: the forms that keep W dynamic.
+
+    Args:
+        conditions: (H, W) float 0/1 from `growth_conditions`.
+    Returns:
+        (H, W) float 0/1, the region.
+    """
+    width = conditions.shape[1]
+
+    def step(carry: torch.Tensor, allowed: torch.Tensor):
+        kernel = torch.ones(1, 1, 3, dtype=allowed.dtype, device=allowed.device)
+        row = F.conv1d(carry, kernel, padding=1).clamp(max=1.0) * allowed.reshape(1, 1, -1)
+        return row.clone(memory_format=torch.contiguous_format), row.reshape(-1).clone(
+            memory_format=torch.contiguous_format
+        )
+
+    init = torch.ones(1, 1, width, dtype=conditions.dtype, device=conditions.device)
+    _, rows = scan(step, init, conditions, reverse=True)
+    return rows.reshape(conditions.shape[0], width)
+
+
+# -- 6. band --------------------------------------------------------------------------------------
+
+
+def widest_band(region: torch.Tensor, slack: int) -> Band:
+    """The widest run of adjacent columns that each cross the region from the bottom to its top.
+
+    A column's bottom run is the rows [top(u), H − 1] it holds without a gap from the last row; the
+    region's top is the least top(u); a column crosses when top(u) ≤ that + slack. Runs of crossing
+    columns are numbered by the count of non-crossing columns before them and measured with one
+    scatter_add; the widest wins (the leftmost on a tie).
+
+    Inside a column's bottom run the pixel below is in the region, so the run is that column's
+    bottom run of the growth conditions: the band is the same whether it is taken from the grown
+    region or from the conditions (the lateral growth shapes the region, not the band).
+
+    Args:
+        region: (H, W) float 0/1.
+        slack: rows a crossing column may stop short of the region's top.
+    Returns:
+        Band (left, right, top int64; found 0/1).
+    """
+    height, width = region.shape[0], region.shape[1]
+    rows = torch.arange(1, height + 1, dtype=region.dtype, device=region.device).reshape(-1, 1)
+    top = ((1.0 - region) * rows).amax(dim=0)  # (W,) first row of the bottom run; H: not even row H-1
+    region_top = top.min()
+    crossing = ((top <= region_top + slack) & (top < height)).to(region.dtype)
+    run = torch.cumsum(1.0 - crossing, dim=0).to(torch.int64)  # run number of each crossing column
+    sizes = torch.zeros(width + 1, dtype=region.dtype, device=region.device).scatter_add(0, run, crossing)
+    widest = torch.argmax(sizes)
+    inside = crossing * (run == widest).to(region.dtype)
+    columns = torch.arange(width, dtype=region.dtype, device=region.device)
+    found = (sizes.max() > 0).to(region.dtype)
+    left = (columns + BIG * (1.0 - inside)).min() * found
+    right = (columns * inside).max()
+    band_top = (top * inside).max() * found + (height - 1) * (1.0 - found)
+    return Band(left.to(torch.int64), right.to(torch.int64), band_top.to(torch.int64), found)
+
+
+# -- 7. profile and inflection ------------------------------------------------------------------
+
+
+def band_profile(grey: torch.Tensor, band: Band, max_width: int) -> torch.Tensor:
+    """Median grey level of each row over the band's columns (at most the max_width central ones).
+
+    The columns go into max_width fixed slots; the unused slots are filled with −BIG below and +BIG
+    above so that the middle slot is the median of the used columns (the lower median for an even
+    count): then one topk with a fixed k.
+
+    Args:
+        grey: (H, W); band: from `widest_band`.
+    Returns:
+        (H,) per-row median, grey levels.
+    """
+    width = grey.shape[1]
+    count = (band.right - band.left + 1).clamp(1, max_width)
+    first = band.left + torch.div(band.right - band.left + 1 - count, 2, rounding_mode="floor")
+    lower = (max_width - 1) // 2 - torch.div(count - 1, 2, rounding_mode="floor")  # −BIG slots
+    slot = torch.arange(max_width, device=grey.device)
+    used = ((slot >= lower) & (slot < lower + count)).to(grey.dtype)
+    below = (slot < lower).to(grey.dtype)
+    column = (first + slot - lower).clamp(0, width - 1)
+    values = grey.index_select(1, column)  # (H, max_width)
+    values = values * used + BIG * (1.0 - used - below) - BIG * below
+    k = max_width - (max_width - 1) // 2
+    return torch.topk(values, k, dim=1).values[:, k - 1]
+
+
+def _shift_rows(x: torch.Tensor, offset: int, fill: torch.Tensor) -> torch.Tensor:
+    """y[v] = x[v − offset] (fill where v − offset < 0) for offset > 0; (H,) → (H,)."""
+    length = x.shape[0]
+    return torch.cat([fill.expand(offset), x], dim=0)[:length] if offset > 0 else x
+
+
+def running_max_down(x: torch.Tensor) -> torch.Tensor:
+    """y[v] = max over v' ≤ v of x[v'] by doubling (log₂ H steps of shift and max). (H,) → (H,)."""
+    fill = x.new_full((1,), -BIG)
+    for i in range(_PREFIX_STEPS):
+        x = torch.maximum(x, _shift_rows(x, 1 << i, fill))
+    return x
+
+
+def smooth_rows(x: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Gaussian smoothing of a (H,) curve, replicate ends (keeps a monotone curve monotone)."""
+    r = max(1, math.ceil(3.0 * sigma))
+    taps = torch.exp(-0.5 * (torch.arange(-r, r + 1, dtype=torch.float32) / sigma) ** 2)
+    taps = (taps / taps.sum()).reshape(1, 1, -1).to(x.device)
+    padded = F.pad(x.reshape(1, 1, -1), (r, r), mode="replicate")
+    return F.conv1d(padded, taps).reshape(-1)
+
+
+def monotone_profile(profile: torch.Tensor, top: torch.Tensor, sigma: float) -> torch.Tensor:
+    """The profile made non-increasing in v (brighter towards the horizon) and smoothed.
+
+    Rows above `top` take the value of row `top`; the curve is smoothed, replaced by the mean of its
+    least non-increasing majorant (max over v' ≥ v) and its greatest non-increasing minorant
+    (min over v' ≤ v) — a monotone curve through the data — and smoothed again.
+
+    Args:
+        profile: (H,) per-row medians; top: () first valid row, int64.
+    Returns:
+        (H,) non-increasing in v.
+    """
+    height = profile.shape[0]
+    rows = torch.arange(height, device=profile.device)
+    above = (rows < top).to(profile.dtype)
+    at_top = profile.index_select(0, top.clamp(0, height - 1).reshape(1))
+    curve = smooth_rows(profile * (1.0 - above) + at_top * above, sigma)
+    majorant = running_max_down(curve.flip(0)).flip(0)
+    minorant = -running_max_down(-curve)
+    return smooth_rows(0.5 * (majorant + minorant), sigma)
+
+
+def koschmieder_fit(
+    profile: torch.Tensor, weight: torch.Tensor, rows: torch.Tensor, v_h: torch.Tensor, v_c: torch.Tensor
+):
+    """Least-squares fit of (K) along the rows, with the inflection at v_c.
+
+    With d(v) = λ/(v − v_h) and k = 2(v_c − v_h)/λ, e^(−kd) = exp(−2(v_c − v_h)/(v − v_h)) for v > v_h
+    and 0 above the horizon (λ cancels). (K) is then I = A∞ + (R − A∞)·e, linear in (A∞, R − A∞):
+    the 2×2 normal equations are solved in closed form.
+
+    Args:
+        profile: (H,) grey levels; weight: (H,) rows used (0/1); rows: (H,) float row indices.
+        v_h: () horizon row; v_c: (C,) candidate inflection rows.
+    Returns:
+        error (C,) mean squared residual, road R (C,), airlight A∞ (C,).
+    """
+    gap = (rows - v_h).reshape(1, -1)  # (1, H)
+    below = (gap > 0).to(profile.dtype)
+    span = (v_c - v_h).clamp_min(EPS).reshape(-1, 1)  # (C, 1)
+    e = torch.exp(-2.0 * span / (gap * below + (1.0 - below))) * below  # (C, H)
+    w = weight.reshape(1, -1)
+    n = w.sum().clamp_min(1.0)
+    mean_e = (w * e).sum(dim=1, keepdim=True) / n
+    mean_i = (w * profile.reshape(1, -1)).sum(dim=1, keepdim=True) / n
+    de, di = e - mean_e, profile.reshape(1, -1) - mean_i
+    slope = (w * de * di).sum(dim=1, keepdim=True) / ((w * de * de).sum(dim=1, keepdim=True) + EPS)
+    airlight = mean_i - slope * mean_e
+    residual = di - slope * de
+    error = (w * residual * residual).sum(dim=1) / n
+    return error, (airlight + slope).reshape(-1), airlight.reshape(-1)
+
+
+def inflection(
+    profile: torch.Tensor,
+    band: Band,
+    v_h: torch.Tensor,
+    candidates: int,
+    sigma: float,
+    min_slope: torch.Tensor,
+    min_contrast: torch.Tensor,
+    refine_span: float = 2.0,
+    refine_steps: int = 21,
+) -> Inflection:
+    """Step 7: the inflection row v_i of the band's profile.
+
+    The local maxima of the monotone profile's derivative −dI/dv (central differences) between the
+    band's top and bottom are the candidates; the `candidates` steepest are each fitted with (K) over
+    the band's rows; of the candidates below the horizon whose fit is physical (fog brighter than the
+    road, A∞ − R ≥ min_contrast) the one of least squared error is kept, and v_i is the row of least
+    fit error within ±refine_span rows of it (a grid of refine_steps rows, then a parabola's vertex).
+
+    Args:
+        profile: (H,) per-row medians; band: from `widest_band`; v_h: () horizon row.
+        candidates: C, maxima fitted.
+        sigma: smoothing of the profile, rows.
+        min_slope: () least −dI/dv of a candidate, grey levels per row.
+        min_contrast: () least A∞ − R of a kept fit, grey levels.
+        refine_span, refine_steps: the sub-pixel search, rows and grid points (odd, ≥ 3).
+    Returns:
+        Inflection.
+    """
+    height = profile.shape[0]
+    rows = torch.arange(height, dtype=profile.dtype, device=profile.device)
+    mono = monotone_profile(profile, band.top, sigma)
+    fill = mono.new_zeros(1)
+    ahead = torch.cat([mono[1:], mono[height - 1 :]])  # I(v + 1)
+    behind = torch.cat([mono[:1], mono[: height - 1]])  # I(v − 1)
+    slope = 0.5 * (behind - ahead)  # −dI/dv ≥ 0
+    next_slope = torch.cat([slope[1:], fill])
+    prev_slope = torch.cat([fill, slope[: height - 1]])
+    inside = ((rows > band.top.to(profile.dtype) + 1) & (rows < height - 2)).to(profile.dtype)
+    peak = (slope > prev_slope) & (slope >= next_slope) & (slope >= min_slope) & (rows > v_h)
+    score = slope * peak.to(profile.dtype) * inside * band.found - (1.0 - band.found)
+    best_slope, index = torch.topk(score, candidates)
+    v_c = index.to(profile.dtype)
+    usable = (best_slope > 0).to(profile.dtype)
+    weight = (rows >= band.top.to(profile.dtype)).to(profile.dtype)
+    error, road, airlight = koschmieder_fit(profile, weight, rows, v_h, v_c)
+    usable = usable * (airlight - road >= min_contrast).to(profile.dtype)
+    pick = torch.argmin(error + BIG * (1.0 - usable))
+    found = usable.max()
+    row = index.index_select(0, pick.reshape(1)).reshape(()).to(profile.dtype)
+    # Sub-pixel: the fit error on a grid of rows around the chosen maximum, then the vertex of the
+    # parabola through the grid's least error and its two neighbours.
+    offsets = torch.linspace(-refine_span, refine_span, refine_steps, device=profile.device)
+    spacing = 2.0 * refine_span / (refine_steps - 1)
+    grid_error, _, _ = koschmieder_fit(profile, weight, rows, v_h, row + offsets)
+    at = torch.argmin(grid_error[1:-1]) + 1
+    e0 = grid_error.index_select(0, at.reshape(1) - 1)
+    e1 = grid_error.index_select(0, at.reshape(1))
+    e2 = grid_error.index_select(0, at.reshape(1) + 1)
+    curvature = e0 - 2.0 * e1 + e2
+    positive = (curvature > EPS).to(profile.dtype)
+    delta = (0.5 * (e0 - e2) / (curvature * positive + (1.0 - positive)) * positive).clamp(-1.0, 1.0)
+    v_best = (row + offsets.index_select(0, at.reshape(1)) + delta * spacing).reshape(())
+    error, road, airlight = koschmieder_fit(profile, weight, rows, v_h, v_best.reshape(1))
+    v_i = v_best * found
+    pick_error = error.reshape(()) * found
+    pick_road = road.reshape(()) * found
+    pick_air = airlight.reshape(()) * found
+    return Inflection(v_i, pick_error, pick_road, pick_air, found)
+
+
+# -- 8. visibility --------------------------------------------------------------------------------
+
+
+def lambda_from_horizon(v_h: torch.Tensor, focal_px: torch.Tensor, cy: torch.Tensor, mount_height_m):
+    """λ = αH / cos θ with θ = atan((v0 − v_h)/α): λ = αH·sqrt(1 + ((v0 − v_h)/α)²), pixel·metres."""
+    slope = (cy - v_h) / focal_px.clamp_min(EPS)
+    return focal_px * mount_height_m * torch.sqrt(1.0 + slope * slope)
+
+
+def visibility_from_rows(
+    v_i: torch.Tensor,
+    v_h: torch.Tensor,
+    focal_px: torch.Tensor,
+    cy: torch.Tensor,
+    mount_height_m: torch.Tensor,
+    valid: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Step 8: fog = valid ∧ v_i > v_h; k = 2(v_i − v_h)/λ (1/m); d_vis = 3λ / (2(v_i − v_h)) (m).
+
+    Without fog k = 0 and d_vis = +∞ (no limit found), never a NaN.
+
+    Returns:
+        fog () bool, k () float32, d_vis () float32.
+    """
+    gap = v_i - v_h
+    fog = (gap > 0) & (valid > 0.5)
+    on = fog.to(v_i.dtype)
+    lam = lambda_from_horizon(v_h, focal_px, cy, mount_height_m)
+    k = 2.0 * gap * on / lam.clamp_min(EPS)
+    d_vis = 1.5 * lam / (gap * on + (1.0 - on)) * on + (1.0 - on) * BIG
+    d_vis = torch.where(fog, d_vis, torch.full_like(d_vis, math.inf))
+    return fog, k, d_vis
+
+
+# -- the whole frame ------------------------------------------------------------------------------
+
+
+class Hyper(NamedTuple):
+    """Hyper-parameters of the per-frame graph: sizes are ints, thresholds floats (tensors in the graph)."""
+
+    deriche_alpha: float = 2.0  # Deriche's α; the kernels have 2·deriche_radius(α) + 1 taps
+    canny_low: float = 2.0  # grey levels per pixel
+    canny_high: float = 5.0  # grey levels per pixel
+    hysteresis_rounds: int = 4  # constrained dilations
+    theta_bins: int = 360  # Hough θ bins over [0, π)
+    rho_bins: int = 512  # Hough ρ bins over the diagonal
+    vote_spread: int = 5  # θ bins voted on either side of a pixel's gradient direction
+    peak_window: int = 9  # side of the peak suppression window, bins
+    lines: int = 8  # m, peaks kept
+    min_votes: float = 30.0  # n, votes of a valid line
+    min_line_angle_deg: float = 15.0  # lines closer to the horizontal are left out
+    refine_distance: float = 3.0  # pixels from a Hough line that refine it
+    vp_radius: float = 4.0  # r, consensus distance, pixels
+    vp_pitch_range_deg: float = 5.0  # the vanishing point's row within α·tan(this) of the calibrated horizon
+    min_vp_lines: float = 3.0  # lines of a consensus set that sets the horizon
+    seed_half_width: float = 0.1  # of the frame width, either side of the principal point
+    seed_rows: int = 4  # bottom rows averaged into the seed's grey level
+    seed_tolerance: float = 200.0  # grey levels from the seed
+    step_tolerance: float = 12.0  # grey levels from the pixel below
+    band_slack: int = 2  # rows a band column may stop short of the region's top
+    band_width: int = 32  # most central band columns of the per-row median
+    above_horizon: float = 5.0  # rows the band must rise above the horizon (the region enters the sky)
+    min_contrast: float = 8.0  # least fitted A∞ − R of an inflection point, grey levels
+    profile_sigma: float = 1.5  # rows
+    candidates: int = 8  # derivative maxima fitted
+    min_slope: float = 0.05  # grey levels per row, least slope of a candidate
+
+    def min_side(self) -> int:
+        """Smallest frame side the graph takes (the replicate padding of the Deriche kernels)."""
+        return max(2 * deriche_radius(self.deriche_alpha) + 1, self.candidates + 4, self.seed_rows + 1)
+
+
+class VisibilityResult(NamedTuple):
+    v_h: torch.Tensor  # () horizon row used: the vanishing point's, else the calibrated one, px
+    vp_score: torch.Tensor  # () lines in the vanishing point's consensus set
+    vanishing_point: torch.Tensor  # (2,) u, v of the vanishing point, px (the frame centre if none)
+    v_i: torch.Tensor  # () inflection row, px (0 when not found)
+    band: torch.Tensor  # (2,) int64 first and last column of the band, px
+    band_top: torch.Tensor  # () int64 highest row of the band, px
+    fit_error: torch.Tensor  # () mean squared residual of the Koschmieder fit, grey levels²
+    road: torch.Tensor  # () fitted intrinsic road luminance R, grey levels
+    airlight: torch.Tensor  # () fitted A∞, grey levels
+    valid: torch.Tensor  # () bool: a band and an inflection point were found
+    fog: torch.Tensor  # () bool
+    k: torch.Tensor  # () extinction coefficient, 1/m (0 without fog)
+    d_vis: torch.Tensor  # () meteorological visibility 3/k, m (+∞ without fog)
+
+
+def estimate_visibility(
+    frame: torch.Tensor,
+    focal_px: torch.Tensor,
+    cx: torch.Tensor,
+    cy: torch.Tensor,
+    mount_height_m: torch.Tensor,
+    pitch_deg: torch.Tensor,
+    hyper: Hyper | None = None,
+) -> VisibilityResult:
+    """Steps 1–8 on one frame.
+
+    The horizon is the vanishing point's row when its consensus set has at least min_vp_lines lines,
+    else the calibrated v0 − α·tan θ. Fog needs a band that rises above that horizon (the road region
+    merges into the sky, Hautière's criterion: here by above_horizon rows) and an inflection row below it.
+
+    Args:
+        frame: (H, W, 3) uint8 RGB.
+        focal_px, cx, cy, mount_height_m, pitch_deg: () the camera (camera.toml), float32.
+        hyper: Hyper (the defaults when None).
+    Returns:
+        VisibilityResult.
+    """
+    h = Hyper() if hyper is None else hyper
+    height, width = frame.shape[0], frame.shape[1]
+
+    def t(value: float) -> torch.Tensor:
+        return torch.tensor(value, dtype=torch.float32, device=frame.device)
+
+    grey = frame_grey(frame)
+    edges = canny_deriche(grey, h.deriche_alpha, t(h.canny_low), t(h.canny_high), h.hysteresis_rounds)
+    half = torch.tensor(height // 2, dtype=torch.int64, device=frame.device)
+    diagonal = (torch.zeros((), device=frame.device) + height * height + width * width).sqrt()
+    pixels = edge_pixels(edges, half)
+    votes = hough_accumulator(pixels, h.theta_bins, h.rho_bins, h.vote_spread, diagonal)
+    lines = hough_lines(votes, height, width, h.lines, h.peak_window, t(h.min_votes), h.min_line_angle_deg)
+    bin_width = math.pi / h.theta_bins
+    lines = refine_lines(lines, pixels, t(h.refine_distance), (h.vote_spread + 0.5) * bin_width)
+    calibrated = cy - focal_px * torch.tan(pitch_deg * (math.pi / 180.0))
+    reach = focal_px * math.tan(math.radians(h.vp_pitch_range_deg))
+    vp = vanishing_point(lines, height, width, t(h.vp_radius), calibrated - reach, calibrated + reach)
+    found_vp = (vp.score >= h.min_vp_lines).to(torch.float32)
+    v_h = found_vp * vp.v + (1.0 - found_vp) * calibrated
+
+    conditions = growth_conditions(
+        grey,
+        edges.edges,
+        cx,
+        t(h.seed_half_width) * width,
+        h.seed_rows,
+        t(h.seed_tolerance),
+        t(h.step_tolerance),
+    )
+    region = grow_region(conditions)
+    band = widest_band(region, h.band_slack)
+    profile = band_profile(grey, band, h.band_width)
+    found = band.found * (band.top.to(torch.float32) < v_h - h.above_horizon).to(torch.float32)
+    band = band._replace(found=found)
+    knee = inflection(profile, band, v_h, h.candidates, h.profile_sigma, t(h.min_slope), t(h.min_contrast))
+    valid = knee.found * found
+    fog, k, d_vis = visibility_from_rows(knee.row, v_h, focal_px, cy, mount_height_m, valid)
+    return VisibilityResult(
+        v_h=v_h,
+        vp_score=vp.score,
+        vanishing_point=torch.stack([vp.u, vp.v]),
+        v_i=knee.row,
+        band=torch.stack([band.left, band.right]),
+        band_top=band.top,
+        fit_error=knee.error,
+        road=knee.road,
+        airlight=knee.airlight,
+        valid=valid > 0.5,
+        fog=fog,
+        k=k,
+        d_vis=d_vis,
+    )

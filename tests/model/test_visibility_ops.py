@@ -1,0 +1,325 @@
+"""The per-frame visibility ops: each step on a case with a known answer, then whole synthetic drives."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from fogsight.model import visibility as V  # noqa: E402
+from fogsight.model.visibility_module import CAMERA_INPUTS, Visibility  # noqa: E402
+from fogsight.runtime.camera import DEFAULT_CAMERA  # noqa: E402
+from fogsight.runtime.synth import SynthDrive  # noqa: E402
+
+
+def t(value) -> torch.Tensor:
+    return torch.tensor(value, dtype=torch.float32)
+
+
+def camera_tensors(camera=DEFAULT_CAMERA) -> list[torch.Tensor]:
+    return [t(float(getattr(camera, name))) for name in CAMERA_INPUTS]
+
+
+def test_grey_is_bt601():
+    frame = np.random.default_rng(0).integers(0, 256, (7, 9, 3), dtype=np.uint8)
+    expected = frame @ np.array([0.299, 0.587, 0.114])
+    got = V.frame_grey(torch.from_numpy(frame)).numpy()
+    np.testing.assert_allclose(got, expected, atol=1e-3)
+
+
+@pytest.mark.parametrize("alpha", [1.0, 2.0, 3.0])
+def test_deriche_kernels_are_normalised(alpha):
+    smooth, deriv = V.deriche_kernels(alpha)
+    r = V.deriche_radius(alpha)
+    x = torch.arange(-r, r + 1, dtype=torch.float32)
+    assert smooth.numel() == deriv.numel() == 2 * r + 1
+    assert abs(float(smooth.sum()) - 1) < 1e-6 and abs(float((x * deriv).sum()) - 1) < 1e-6
+    assert torch.allclose(smooth, smooth.flip(0)) and torch.allclose(deriv, -deriv.flip(0))
+    # A ramp of slope 1 has a derivative of 1 away from the borders.
+    ramp = torch.arange(40, dtype=torch.float32).reshape(1, -1).expand(30, -1) * 1.0
+    gx, gy = V.deriche_gradient(ramp, alpha)
+    assert torch.allclose(gx[:, r:-r], torch.ones_like(gx[:, r:-r]), atol=1e-4)
+    assert gy.abs().max() < 1e-4
+
+
+def test_edges_of_a_step_image_are_one_thin_column():
+    grey = torch.zeros(40, 60)
+    grey[:, 30:] = 100.0
+    edges = V.canny_deriche(grey, 2.0, t(2.0), t(5.0), 8)
+    columns = torch.nonzero(edges.edges.sum(dim=0)).reshape(-1).tolist()
+    assert columns in ([29], [30])
+    assert bool((edges.edges[:, columns[0]] == 1).all())
+    assert float(edges.gx[:, columns[0]].min()) > 0  # brighter to the right
+    # A weak step, under the high threshold everywhere, leaves no edge.
+    weak = torch.zeros(40, 60)
+    weak[:, 30:] = 10.0
+    assert float(V.canny_deriche(weak, 2.0, t(2.0), t(5.0), 8).edges.sum()) == 0
+
+
+def test_hysteresis_keeps_weak_pixels_connected_to_strong_ones():
+    scipy_ndimage = pytest.importorskip("scipy.ndimage")
+    rng = np.random.default_rng(3)
+    weak = rng.random((50, 70)) < 0.45
+    strong = weak & (rng.random((50, 70)) < 0.05)
+    got = V.hysteresis(torch.from_numpy(strong).float(), torch.from_numpy(weak).float(), 3500).numpy()
+    labels, _ = scipy_ndimage.label(weak, structure=np.ones((3, 3)))
+    expected = np.isin(labels, np.unique(labels[strong])) & weak
+    np.testing.assert_array_equal(got > 0.5, expected)
+    # Bounded: a chain longer than the number of rounds is cut.
+    chain = torch.zeros(1, 20)
+    chain[0, :] = 1.0
+    seed = torch.zeros(1, 20)
+    seed[0, 0] = 1.0
+    assert V.hysteresis(seed, chain, 5).nonzero()[:, 1].tolist() == [0, 1, 2, 3, 4, 5]
+
+
+def _line_edges(lines_uv, height=240, width=320) -> V.Edges:
+    """Edges of straight lines given by two end points, with the gradient along each line's normal."""
+    edges = torch.zeros(height, width)
+    gx, gy = torch.zeros(height, width), torch.zeros(height, width)
+    for (u0, v0), (u1, v1) in lines_uv:
+        n = int(max(abs(u1 - u0), abs(v1 - v0))) + 1
+        s = np.linspace(0, 1, n)
+        u, v = np.round(u0 + s * (u1 - u0)).astype(int), np.round(v0 + s * (v1 - v0)).astype(int)
+        normal = np.array([-(v1 - v0), u1 - u0], float)
+        normal /= np.linalg.norm(normal)
+        edges[v, u] = 1.0
+        gx[v, u], gy[v, u] = float(normal[0]) * 50, float(normal[1]) * 50
+    return V.Edges(edges, gx, gy, torch.sqrt(gx * gx + gy * gy))
+
+
+def _line_through(u, v, theta, height, width):
+    x, y = u - (width - 1) / 2, v - (height - 1) / 2
+    return x * math.cos(theta) + y * math.sin(theta)
+
+
+def test_hough_finds_known_lines_and_refinement_sharpens_them():
+    height, width = 240, 320
+    vp = (170.0, 90.0)
+    ends = [(20.0, 239.0), (300.0, 239.0), (0.0, 200.0)]
+    edges = _line_edges([(vp, end) for end in ends], height, width)
+    pixels = V.edge_pixels(edges, torch.tensor(height // 2))
+    diagonal = t(math.hypot(height, width))
+    votes = V.hough_accumulator(pixels, 360, 512, 5, diagonal)
+    lines = V.hough_lines(votes, height, width, 4, 9, t(30.0), 15.0)
+    assert lines.valid.tolist() == [1.0, 1.0, 1.0, 0.0]
+    refined = V.refine_lines(lines, pixels, t(3.0), 5.5 * math.pi / 360)
+    for end in ends:
+        theta = math.atan2(end[0] - vp[0], -(end[1] - vp[1])) % math.pi  # normal of the line
+        rho = _line_through(vp[0], vp[1], theta, height, width)
+        coarse = [
+            abs(float(a) - theta) + abs(float(r) - rho) / 100
+            for a, r in zip(lines.theta, lines.rho, strict=True)
+        ]
+        i = int(np.argmin(coarse))
+        assert abs(float(lines.theta[i]) - theta) < math.radians(1.0) and abs(float(lines.rho[i]) - rho) < 3
+        assert abs(float(refined.theta[i]) - theta) < math.radians(0.5)
+        assert abs(float(refined.rho[i]) - rho) < 1.0
+    point = V.vanishing_point(refined, height, width, t(4.0), t(0.0), t(height - 1.0))
+    assert float(point.score) == 3.0
+    assert abs(float(point.u) - vp[0]) < 1.5 and abs(float(point.v) - vp[1]) < 1.5
+
+
+def _lines(pairs, valid=None) -> V.Lines:
+    theta = torch.tensor([p[0] for p in pairs], dtype=torch.float32)
+    rho = torch.tensor([p[1] for p in pairs], dtype=torch.float32)
+    ok = torch.ones(len(pairs)) if valid is None else torch.tensor(valid, dtype=torch.float32)
+    return V.Lines(theta, rho, ok * 100, ok)
+
+
+def test_vanishing_point_of_known_lines():
+    height, width = 200, 300
+    u, v = 120.0, 70.0
+    angles = [0.4, 1.0, 2.3, 2.8]
+    lines = [(a, _line_through(u, v, a, height, width)) for a in angles]
+    outlier = (1.2, _line_through(250.0, 150.0, 1.2, height, width))
+    point = V.vanishing_point(_lines([*lines, outlier]), height, width, t(2.0), t(0.0), t(199.0))
+    assert float(point.score) == 4.0
+    assert abs(float(point.u) - u) < 1e-2 and abs(float(point.v) - v) < 1e-2
+    # Two lines give their intersection; an intersection outside the allowed rows is no candidate.
+    two = V.vanishing_point(_lines(lines[:2]), height, width, t(2.0), t(0.0), t(199.0))
+    assert float(two.score) == 2.0 and abs(float(two.v) - v) < 1e-2
+    none = V.vanishing_point(_lines(lines[:2]), height, width, t(2.0), t(100.0), t(199.0))
+    assert float(none.score) == 0.0 and math.isfinite(float(none.u)) and math.isfinite(float(none.v))
+    invalid = V.vanishing_point(_lines(lines, [0, 0, 0, 0]), height, width, t(2.0), t(0.0), t(199.0))
+    assert float(invalid.score) == 0.0 and math.isfinite(float(invalid.v))
+
+
+def grow_reference(conditions: np.ndarray) -> np.ndarray:
+    """Row by row from the bottom: R[v] = C[v] & (R[v+1][u-1] | R[v+1][u] | R[v+1][u+1]), R[H] = 1."""
+    height, width = conditions.shape
+    region = np.zeros((height, width), bool)
+    below = np.ones(width, bool)
+    for v in range(height - 1, -1, -1):
+        reach = below.copy()
+        reach[1:] |= below[:-1]
+        reach[:-1] |= below[1:]
+        region[v] = conditions[v] & reach
+        below = region[v]
+    return region
+
+
+def _serpentine(height, width):
+    """A one-pixel corridor winding left and right upwards: a fixed number of rounds cannot follow it."""
+    mask = np.zeros((height, width), bool)
+    for v in range(height):
+        band = (v // 4) % 2
+        mask[v, 1:-1] = v % 4 == 0
+        mask[v, -2 if band == 0 else 1] = True
+    return mask
+
+
+@pytest.mark.parametrize("case", ["random", "dense", "serpentine", "empty", "full"])
+def test_region_growing_matches_a_row_by_row_reference(case):
+    rng = np.random.default_rng(len(case))
+    shape = (57, 83)
+    masks = {
+        "random": rng.random(shape) < 0.6,
+        "dense": rng.random(shape) < 0.9,
+        "serpentine": _serpentine(*shape),
+        "empty": np.zeros(shape, bool),
+        "full": np.ones(shape, bool),
+    }
+    conditions = masks[case]
+    got = V.grow_region(torch.from_numpy(conditions.astype(np.float32))).numpy()
+    np.testing.assert_array_equal(got > 0.5, grow_reference(conditions))
+    assert set(np.unique(got)) <= {0.0, 1.0}
+
+
+def test_growth_conditions_seed_window_edges_and_steps():
+    grey = torch.full((10, 20), 80.0)
+    grey[3, 5] = 120.0  # a step from the pixel below
+    edges = torch.zeros(10, 20)
+    edges[6, 7] = 1.0
+    c = V.growth_conditions(grey, edges, t(10.0), t(3.0), 2, t(200.0), t(12.0))
+    assert c[9].nonzero().reshape(-1).tolist() == list(range(7, 14))  # the seed columns
+    assert float(c[6, 7]) == 0.0  # an edge
+    assert float(c[3, 5]) == 0.0 and float(c[2, 5]) == 0.0  # 40 levels from the pixel below
+    assert float(c[4, 5]) == 1.0 and float(c[5, 5]) == 1.0
+    far = V.growth_conditions(grey, edges, t(10.0), t(3.0), 2, t(30.0), t(50.0))
+    assert float(far[3, 5]) == 0.0 and float(far[4, 5]) == 1.0  # 40 levels from the seed
+
+
+def test_widest_band_crosses_the_region():
+    region = torch.zeros(30, 40)
+    region[:, 5:9] = 1.0  # 4 columns from the top row to the bottom
+    region[:, 20:27] = 1.0  # 7 columns ...
+    region[12, 23] = 0.0  # ... one of which has a gap: 20..22 and 24..26 remain
+    region[10:, 30:39] = 1.0  # wide, but stops at row 10
+    band = V.widest_band(region, 2)
+    assert (int(band.left), int(band.right), int(band.top), float(band.found)) == (5, 8, 0, 1.0)
+    region[:, 12:17] = 1.0
+    assert (int(V.widest_band(region, 2).left), int(V.widest_band(region, 2).right)) == (12, 16)
+    none = V.widest_band(torch.zeros(30, 40), 2)
+    assert float(none.found) == 0.0 and int(none.top) == 29
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_band_of_the_region_is_the_band_of_the_conditions(seed):
+    rng = np.random.default_rng(seed)
+    conditions = (rng.random((40, 50)) < 0.93).astype(np.float32)
+    conditions[:, 20:24] = 1.0
+    c = torch.from_numpy(conditions)
+    from_region, from_conditions = V.widest_band(V.grow_region(c), 2), V.widest_band(c, 2)
+    assert [int(x) for x in from_region] == [int(x) for x in from_conditions]
+
+
+@pytest.mark.parametrize("count", [1, 2, 5, 32, 45])
+def test_band_profile_is_the_row_median(count):
+    grey = torch.from_numpy(np.random.default_rng(count).uniform(0, 255, (12, 60)).astype(np.float32))
+    band = V.Band(torch.tensor(3), torch.tensor(3 + count - 1), torch.tensor(0), t(1.0))
+    got = V.band_profile(grey, band, 32).numpy()
+    used = min(count, 32)
+    first = 3 + (count - used) // 2
+    values = np.sort(grey.numpy()[:, first : first + used], axis=1)
+    np.testing.assert_allclose(got, values[:, (used - 1) // 2], atol=1e-4)
+
+
+def koschmieder_profile(height, v_h, k, lam, road=70.0, air=230.0):
+    rows = np.arange(height, dtype=np.float64)
+    with np.errstate(divide="ignore"):
+        d = np.where(rows > v_h, lam / np.maximum(rows - v_h, 1e-9), np.inf)
+    e = np.exp(-k * d)
+    return (road * e + air * (1 - e)).astype(np.float32)
+
+
+@pytest.mark.parametrize("k", [0.02, 0.03, 0.06, 0.12])
+def test_inflection_of_a_koschmieder_curve(k):
+    height, v_h, lam = 480, 185.3, 1028.6
+    profile = torch.from_numpy(koschmieder_profile(height, v_h, k, lam))
+    band = V.Band(torch.tensor(300), torch.tensor(310), torch.tensor(0), t(1.0))
+    knee = V.inflection(profile, band, t(v_h), 8, 1.5, t(0.05), t(8.0))
+    assert float(knee.found) == 1.0
+    assert abs(float(knee.row) - (v_h + k * lam / 2)) < 0.15
+    assert abs(float(knee.road) - 70) < 1.0 and abs(float(knee.airlight) - 230) < 0.5
+    assert float(knee.error) < 0.05
+
+
+def test_inflection_without_band_or_slope_is_not_found():
+    flat = torch.full((100,), 90.0)
+    band = V.Band(torch.tensor(0), torch.tensor(5), torch.tensor(0), t(1.0))
+    assert float(V.inflection(flat, band, t(40.0), 8, 1.5, t(0.05), t(8.0)).found) == 0.0
+    curve = torch.from_numpy(koschmieder_profile(100, 40.0, 0.05, 400.0))
+    knee = V.inflection(curve, band._replace(found=t(0.0)), t(40.0), 8, 1.5, t(0.05), t(8.0))
+    assert float(knee.found) == 0.0 and float(knee.row) == 0.0
+
+
+def test_visibility_from_rows_follows_the_camera_model():
+    camera = DEFAULT_CAMERA
+    v_h, v_i = 180.0, 197.5
+    fog, k, d_vis = V.visibility_from_rows(
+        t(v_i), t(v_h), t(camera.focal_px), t(camera.cy), t(camera.mount_height_m), t(1.0)
+    )
+    expected = camera.visibility_from_inflection(v_i, v_h)
+    assert bool(fog)
+    assert abs(float(k) - expected.k) < 1e-6 and abs(float(d_vis) - expected.visibility_m) < 1e-2
+    fog, k, d_vis = V.visibility_from_rows(t(170.0), t(v_h), t(760.0), t(240.0), t(1.35), t(1.0))
+    assert not bool(fog) and float(k) == 0.0 and math.isinf(float(d_vis))
+
+
+@pytest.mark.parametrize("name", ["black", "grey", "noise"])
+def test_frames_without_road_give_finite_outputs(name):
+    rng = np.random.default_rng(1)
+    frame = {
+        "black": np.zeros((120, 160, 3), np.uint8),
+        "grey": np.full((120, 160, 3), 128, np.uint8),
+        "noise": rng.integers(0, 256, (120, 160, 3), dtype=np.uint8),
+    }[name]
+    with torch.no_grad():
+        result = Visibility()(torch.from_numpy(frame), *camera_tensors())
+    for field, value in result._asdict().items():
+        if value.dtype.is_floating_point and field != "d_vis":
+            assert bool(torch.isfinite(value).all()), field
+    assert not bool(result.fog) and not math.isnan(float(result.d_vis))
+
+
+def _drive_results(k, frames):
+    drive = SynthDrive(DEFAULT_CAMERA, k, 60, seed=5)
+    module = Visibility().eval()
+    out = []
+    for i in frames:
+        rgb, truth = drive.render(i)
+        with torch.no_grad():
+            out.append((module(torch.from_numpy(rgb), *camera_tensors()), truth))
+    return out
+
+
+def test_foggy_drive_horizon_and_visibility():
+    for result, truth in _drive_results(0.03, (0, 35)):
+        assert float(result.vp_score) >= 3
+        assert abs(float(result.v_h) - truth["v_h"]) < 3.0
+        assert bool(result.valid) and bool(result.fog)
+        assert abs(float(result.d_vis) / truth["visibility_m"] - 1) < 0.15
+        assert abs(float(result.k) / truth["k"] - 1) < 0.15
+        assert float(result.band[0]) <= DEFAULT_CAMERA.cx + 64 and float(result.band[1]) >= float(
+            result.band[0]
+        )
+
+
+def test_clear_drive_has_no_fog():
+    for result, truth in _drive_results(0.0, (0, 30)):
+        assert abs(float(result.v_h) - truth["v_h"]) < 3.0
+        assert not bool(result.fog) or float(result.d_vis) > 1000.0
