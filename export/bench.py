@@ -61,7 +61,7 @@ def parse_size(text: str) -> tuple[int, int]:
     return width, height
 
 
-def bench_frame(width: int, height: int) -> np.ndarray:
+def bench_frame(width: int, height: int, k: float = 0.03) -> np.ndarray:
     """A foggy road frame from the synthetic drive generator, (H, W, 3) uint8 RGB."""
     from fogsight.runtime.camera import DEFAULT_CAMERA
     from fogsight.runtime.synth import SynthDrive
@@ -75,7 +75,7 @@ def bench_frame(width: int, height: int) -> np.ndarray:
         cx=width / 2,
         cy=height / 2,
     )
-    return SynthDrive(camera, k=0.03, frames=1, vehicle_m=40.0).render(0)[0]
+    return SynthDrive(camera, k=float(k), frames=1, vehicle_m=40.0).render(0)[0]
 
 
 def bench_dehaze(args: argparse.Namespace) -> int:
@@ -140,4 +140,81 @@ def bench_dehaze(args: argparse.Namespace) -> int:
         print(f"target <= 8 ms per 640x480 frame on 1 thread: {verdict} ({base:.2f} ms)")
     else:
         print("the target (<= 8 ms on 1 thread) is stated at 640x480")
+    return 0
+
+
+def bench_fade(args: argparse.Namespace) -> int:
+    """Batched torch FADE against pyfade one image at a time, on the same frames."""
+    import pyfade
+
+    from fogsight.model.dehaze import frame_to_image
+    from fogsight.model.fade import FadeDensity
+
+    width, height = parse_size(args.size)
+    frames = [bench_frame(width, height, k) for k in np.linspace(0.0, 0.1, args.batch)]
+    batch = torch.cat([frame_to_image(torch.from_numpy(f)) for f in frames])
+    fade = FadeDensity()
+    with torch.no_grad():
+        ours = fade(batch).tolist()
+        torch_ms = median_ms(lambda: fade(batch), args.runs, warmup=1) / len(frames)
+    theirs = [float(pyfade.fade(f)) for f in frames]
+    pyfade_ms = median_ms(lambda: [pyfade.fade(f) for f in frames], args.runs, warmup=1) / len(frames)
+    worst = max(abs(a - b) / abs(b) for a, b in zip(ours, theirs, strict=True))
+    print(
+        f"fogsight bench fade: {args.batch} frames of {width}x{height}, "
+        f"median of {args.runs} runs, ms per image"
+    )
+    print(f"machine: {machine_line()}; torch threads {torch.get_num_threads()}")
+    print(f"versions: {versions_line()}, pyfade {pyfade.__version__}")
+    print(f"  torch, batched ({args.batch})         {torch_ms:8.1f} ms")
+    print(f"  pyfade, one by one              {pyfade_ms:8.1f} ms")
+    print(f"speed-up {pyfade_ms / torch_ms:.2f}x (target >= 3x); largest relative difference {worst:.2e}")
+    return 0
+
+
+def bench_tune(args: argparse.Namespace) -> int:
+    """A particles x iterations PSO on one frame: batched torch dehazing + batched FADE, against the same
+    search particle by particle with pyfade as the fitness (timed over --baseline-iters iterations and
+    scaled to the full search: it takes minutes)."""
+    import pyfade
+
+    from fogsight.model.dehaze import frame_to_image
+    from fogsight.model.fade import FadeDensity
+    from fogsight.model.modules import Dehaze
+    from fogsight.model.pso import particle_swarm
+    from fogsight.model.tuning import LOWER, UPPER, mean_fade_of_restored
+
+    width, height = parse_size(args.size)
+    image = frame_to_image(torch.from_numpy(bench_frame(width, height)))
+    dehaze, fade = Dehaze(), FadeDensity()
+
+    def batched(rows: torch.Tensor) -> torch.Tensor:
+        return mean_fade_of_restored([image], rows, dehaze, fade)
+
+    def one_by_one(rows: torch.Tensor) -> torch.Tensor:
+        values = []
+        for row in rows.to(torch.float32):
+            restored = dehaze(image, row[0:1], row[1:2], row[2:3]).restored[0]
+            frame = (restored.permute(1, 2, 0) * 255.0 + 0.5).to(torch.uint8).numpy()
+            values.append(float(pyfade.fade(frame)))
+        return torch.tensor(values)
+
+    start = time.perf_counter()
+    swarm = particle_swarm(batched, LOWER, UPPER, args.particles, args.iters, seed=0)
+    ours = time.perf_counter() - start
+    start = time.perf_counter()
+    particle_swarm(one_by_one, LOWER, UPPER, args.particles, args.baseline_iters, seed=0)
+    baseline = (time.perf_counter() - start) * args.iters / args.baseline_iters
+    print(f"fogsight bench tune: {args.particles}x{args.iters} PSO on a {width}x{height} frame")
+    print(f"machine: {machine_line()}; torch threads {torch.get_num_threads()}")
+    print(f"versions: {versions_line()}, pyfade {pyfade.__version__}")
+    print(f"  batched torch dehazing + FADE        {ours:8.1f} s   best FADE {swarm.best_value:.4f}")
+    print(
+        f"  particle by particle, pyfade fitness {baseline:8.1f} s   "
+        f"(timed over {args.baseline_iters} of {args.iters} iterations, scaled)"
+    )
+    print(
+        f"speed-up {baseline / ours:.1f}x (target >= 10x); "
+        f"target <= 10 s: {'met' if ours <= 10 else 'missed'}"
+    )
     return 0

@@ -103,24 +103,69 @@ def export_dehaze(
 @functools.lru_cache(maxsize=4)
 def _dehaze_graph(hyper: tuple[tuple[str, float | int], ...]) -> bytes:
     """The serialised graph for one set of hyper-parameters, exported once per process."""
-    module = DehazeFrame(Dehaze(**dict(hyper))).eval()
-    frame = torch.from_numpy(np.random.default_rng(0).integers(0, 256, (96, 128, 3), dtype=np.uint8))
+    module = DehazeFrame(Dehaze(**dict(hyper)))
     example = DehazeParams()
     scalars = tuple(torch.tensor(getattr(example, p), dtype=torch.float32) for _, p in DEHAZE_PARAM_INPUTS)
+    names = [name for name, _ in DEHAZE_PARAM_INPUTS]
+    return export_frame_graph(module, scalars, module.dehaze.min_side(), names, DEHAZE_OUTPUTS)
+
+
+def export_frame_graph(
+    module: torch.nn.Module,
+    scalars: tuple[torch.Tensor, ...],
+    min_side: int,
+    scalar_names: list[str],
+    output_names: tuple[str, ...],
+) -> bytes:
+    """Export a graph whose first input is the camera frame `frame` ((H, W, 3) uint8, H and W dynamic)
+    followed by fixed-shape inputs; check that the sizes stayed dynamic. Returns the serialised model."""
+    side = max(min_side, 16)
+    shape = (6 * side, 8 * side, 3)  # a frame the size of no default: a fixed size cannot hide behind it
+    frame = torch.from_numpy(np.random.default_rng(0).integers(0, 256, shape, dtype=np.uint8))
     with _quiet_exporter():
         program = torch.onnx.export(
-            module,
+            module.eval(),
             (frame, *scalars),
             dynamo=True,
-            dynamic_shapes=(_dynamic_frame_dims(module.dehaze.min_side()), None, None, None),
-            input_names=["frame", *(name for name, _ in DEHAZE_PARAM_INPUTS)],
-            output_names=list(DEHAZE_OUTPUTS),
+            dynamic_shapes=(_dynamic_frame_dims(min_side), *(None for _ in scalars)),
+            input_names=["frame", *scalar_names],
+            output_names=list(output_names),
             opset_version=OPSET,
             verbose=False,
         )
     model = program.model_proto
     check_dynamic_input(model, "frame", (0, 1))
     return model.SerializeToString()
+
+
+# FADE trims to whole 8×8 patches and needs at least 16×16 of them.
+FADE_MIN_SIDE = 16
+
+
+def export_fade(out: str | Path) -> Path:
+    """Export FADE (uint8 frame in, fog density out) to `out` and check it."""
+    model = onnx.load_from_string(_fade_graph())
+    frame = {"shape": ["height", "width", 3], "dtype": "uint8", "layout": "HWC", "channels": "RGB"}
+    metadata = make_metadata(
+        "fade",
+        __version__,
+        OPSET,
+        inputs={"frame": {**frame, "units": "grey levels 0..255"}},
+        outputs={"fade": {"shape": [], "dtype": "float32", "units": "FADE fog density, larger = foggier"}},
+        min_side=FADE_MIN_SIDE,
+        reference="Choi, You & Bovik 2015; parameters of the pyfade package",
+    )
+    onnx.helper.set_model_props(model, metadata)
+    onnx.checker.check_model(model, full_check=True)
+    return _save_atomically(model, Path(out))
+
+
+@functools.lru_cache(maxsize=1)
+def _fade_graph() -> bytes:
+    from fogsight.model.fade import FadeDensity
+    from fogsight.model.modules import FadeFrame
+
+    return export_frame_graph(FadeFrame(FadeDensity()), (), FADE_MIN_SIDE, [], ("fade",))
 
 
 def _save_atomically(model: onnx.ModelProto, out: Path) -> Path:

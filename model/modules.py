@@ -55,3 +55,17 @@ class DehazeFrame(nn.Module):
         # reshape, not indexing: onnxruntime copies a Gather.
         height, width = frame.shape[0], frame.shape[1]
         return restored, transmission.reshape(height, width), light.reshape(3), dark.reshape(height, width)
+
+
+class FadeFrame(nn.Module):
+    """The exported fog-density graph: the camera's uint8 frame in, its FADE density out.
+
+    forward(frame (H, W, 3) uint8 RGB) → () float32, larger = foggier.
+    """
+
+    def __init__(self, fade: nn.Module):
+        super().__init__()
+        self.fade = fade
+
+    def forward(self, frame: torch.Tensor) -> torch.Tensor:
+        return self.fade(frame.permute(2, 0, 1).unsqueeze(0)).reshape(())

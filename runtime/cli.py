@@ -37,6 +37,17 @@ def _add_export(sub) -> None:
         "--subsample", type=int, default=4, help="fast guided filter factor, 1 = exact (default 4)"
     )
     d.set_defaults(func=_handler("fogsight.export.cli:export_dehaze"))
+    f = graphs.add_parser("fade", help="the FADE fog-density graph")
+    f.add_argument("--out", default=None, help="ONNX file to write (default: the model cache)")
+    f.set_defaults(func=_handler("fogsight.export.cli:export_fade"))
+    _add_export_visibility(graphs)
+
+
+def _add_export_visibility(graphs) -> None:
+    v = graphs.add_parser("visibility", help="the per-frame fog and visibility graph")
+    v.add_argument("--camera", default=None, help="camera.toml whose values become the defaults")
+    v.add_argument("--out", default=None, help="ONNX file to write (default: the model cache)")
+    v.set_defaults(func=_handler("fogsight.export.cli:export_visibility"))
 
 
 def _add_dehaze(sub) -> None:
@@ -57,6 +68,28 @@ def _add_bench(sub) -> None:
     d.add_argument("--runs", type=int, default=30, help="timed runs per contender (default 30)")
     d.add_argument("--size", default="640x480", help="WxH of the frame (default 640x480)")
     d.set_defaults(func=_handler("fogsight.export.bench:bench_dehaze"))
+    f = what.add_parser("fade", help="FADE: batched torch against pyfade one image at a time")
+    f.add_argument("--runs", type=int, default=3, help="timed runs (default 3)")
+    f.add_argument("--batch", type=int, default=20, help="frames per batch (default 20)")
+    f.add_argument("--size", default="640x480", help="WxH (default 640x480)")
+    f.set_defaults(func=_handler("fogsight.export.bench:bench_fade"))
+    t = what.add_parser("tune", help="a PSO on FADE: batched against particle by particle with pyfade")
+    t.add_argument("--particles", type=int, default=20, help="particles (default 20)")
+    t.add_argument("--iters", type=int, default=20, help="iterations (default 20)")
+    t.add_argument(
+        "--baseline-iters", type=int, default=2, help="iterations of the pyfade search timed (default 2)"
+    )
+    t.add_argument("--size", default="640x480", help="WxH (default 640x480)")
+    t.set_defaults(func=_handler("fogsight.export.bench:bench_tune"))
+    _add_bench_visibility(what)
+
+
+def _add_bench_visibility(what) -> None:
+    v = what.add_parser("visibility", help="the visibility graph: onnxruntime ms per frame on 1 thread")
+    v.add_argument("--runs", type=int, default=30, help="timed runs per size (default 30)")
+    v.add_argument("--sizes", default="512x383,640x480", help="WxH,... (default 512x383,640x480)")
+    v.add_argument("--model", default=None, help="visibility ONNX model (default: a fresh export)")
+    v.set_defaults(func=_handler("fogsight.export.visibility_eval:cli_bench_visibility"))
 
 
 def _add_synth(sub) -> None:
@@ -76,6 +109,69 @@ def _add_synth(sub) -> None:
     p.set_defaults(func=_handler("fogsight.runtime.synth:cli_synth"))
 
 
+def _add_fade(sub) -> None:
+    p = sub.add_parser("fade", help="FADE fog density of images (onnxruntime, no torch)")
+    p.add_argument("inputs", nargs="+", metavar="IMAGE", help="image files")
+    p.add_argument("--json", action="store_true", help="one JSON object per line: path, fade, width, height")
+    p.add_argument("--model", default=None, help="FADE ONNX model (default: the model cache)")
+    p.add_argument("--threads", type=int, default=None, help="onnxruntime intra-op threads")
+    p.set_defaults(func=_handler("fogsight.runtime.fade:cli_fade"))
+
+
+def _add_tune(sub) -> None:
+    p = sub.add_parser("tune", help="tune W_d, omega, t0 by PSO on FADE (host extra)")
+    p.add_argument("inputs", nargs="+", metavar="IMAGE", help="hazy images of one camera and condition")
+    p.add_argument("--out", required=True, help="params.json to write")
+    p.add_argument("--plot", default=None, help="convergence plot (PNG): best FADE against iteration")
+    p.add_argument("--iters", type=int, default=20, help="PSO iterations (default 20)")
+    p.add_argument("--particles", type=int, default=20, help="PSO particles (default 20)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument(
+        "--refine", type=int, default=0, metavar="N", help="gradient steps on FADE after PSO (default 0)"
+    )
+    p.add_argument(
+        "--per-image", action="store_true", help="one parameter set per image (params-<name>.json)"
+    )
+    p.set_defaults(func=_handler("fogsight.model.tuning:cli_tune"))
+
+
+def _add_eval(sub) -> None:
+    p = sub.add_parser("eval", help="evaluations over data sets (host extra)")
+    what = p.add_subparsers(dest="what", required=True, metavar="WHAT")
+    d = what.add_parser("dehaze", help="FADE, e, r, sigma (and PSNR/SSIM with --clear): default vs tuned")
+    d.add_argument("hazy_dirs", nargs="+", metavar="HAZY_DIR", help="folders of hazy images")
+    d.add_argument("--clear", default=None, metavar="CLEAR_DIR", help="clear images (same name or number)")
+    tuned = d.add_mutually_exclusive_group()
+    tuned.add_argument("--params", default=None, help="tuned params.json to compare with the defaults")
+    tuned.add_argument(
+        "--tune", action="store_true", help="tune each folder's parameters first (PSO on FADE)"
+    )
+    d.add_argument("--tune-images", type=int, default=2, help="images per folder the tuning uses (default 2)")
+    d.add_argument("--iters", type=int, default=20, help="PSO iterations for --tune (default 20)")
+    d.add_argument("--particles", type=int, default=20, help="PSO particles for --tune (default 20)")
+    d.add_argument("--sheet", default=None, help="contact sheet PNG: input | default | tuned")
+    d.add_argument("--sheet-rows", type=int, default=6, help="images on the contact sheet (default 6)")
+    d.add_argument("--model", default=None, help="dehaze ONNX model (default: the model cache)")
+    d.add_argument("--threads", type=int, default=None, help="onnxruntime intra-op threads")
+    d.set_defaults(func=_handler("fogsight.model.evaluation:cli_eval_dehaze"))
+    _add_eval_visibility(what)
+
+
+def _add_eval_visibility(what) -> None:
+    v = what.add_parser(
+        "visibility", help="visibility on generated drives (and FRIDA): error, classes, unsafe share"
+    )
+    v.add_argument("--frames", type=int, default=60, help="frames per generated drive (default 60)")
+    v.add_argument("--settle", type=int, default=15, help="first frames left out of the statistics (15)")
+    v.add_argument("--camera", default=None, help="camera.toml of the drives (default: the built-in camera)")
+    v.add_argument("--model", default=None, help="visibility ONNX model (default: the model cache)")
+    v.add_argument("--frida", default=None, metavar="DIR", help="also run the FRIDA fog folders in DIR")
+    v.add_argument("--threads", type=int, default=None, help="onnxruntime intra-op threads")
+    v.add_argument("--seed", type=int, default=0, help="scenery seed of the first drive (default 0)")
+    v.add_argument("--ks", default=None, help=argparse.SUPPRESS)  # a subset of the drives, for quick runs
+    v.set_defaults(func=_handler("fogsight.export.visibility_eval:cli_eval_visibility"))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fogsight",
@@ -83,7 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"fogsight {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_export, _add_dehaze, _add_synth, _add_bench):
+    for add in (_add_export, _add_dehaze, _add_fade, _add_tune, _add_eval, _add_synth, _add_bench):
         add(sub)
     return parser
 

@@ -55,3 +55,22 @@ def dehaze_model(tmp_path_factory) -> Path:
     from fogsight.export.exporter import export_dehaze
 
     return export_dehaze(tmp_path_factory.mktemp("models") / "dehaze.onnx")
+
+
+@pytest.fixture(scope="session")
+def fade_model(tmp_path_factory) -> Path:
+    """The FADE graph, exported once for the whole session."""
+    pytest.importorskip("torch")
+    pytest.importorskip("pyfade")
+    from fogsight.export.exporter import export_fade
+
+    return export_fade(tmp_path_factory.mktemp("models") / "fade.onnx")
+
+
+@pytest.fixture(scope="session")
+def visibility_model(tmp_path_factory) -> Path:
+    """The per-frame visibility graph, exported once for the whole session."""
+    pytest.importorskip("torch")
+    from fogsight.export.visibility_export import export_visibility
+
+    return export_visibility(tmp_path_factory.mktemp("models") / "visibility.onnx")

@@ -1,0 +1,165 @@
+"""`fogsight eval dehaze`: default against tuned parameters on folders of hazy images (host side).
+
+Per image: FADE of the input and of each restoration, Hautière's e, r̄ and Σ, and PSNR/SSIM against the
+clear image when `--clear` is given. Restorations run through the exported graph in onnxruntime (what
+the device does); FADE runs in torch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import re
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from fogsight.runtime.dehaze import Dehazer
+from fogsight.runtime.errors import FogsightError
+from fogsight.runtime.images import read_image, write_image
+from fogsight.runtime.models import resolve_model
+from fogsight.runtime.params import DehazeParams, load_params
+
+from .dehaze import frame_to_image
+from .fade import FadeDensity
+from .quality import blind_contrast, psnr, ssim
+from .tuning import tune
+
+IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
+METRICS = ("fade", "e", "r", "sigma_percent", "psnr", "ssim")
+
+
+def list_images(folder: Path) -> list[Path]:
+    if not folder.is_dir():
+        raise FogsightError(f"{folder}: not a folder")
+    images = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    if not images:
+        raise FogsightError(f"{folder}: no images in it")
+    return images
+
+
+def clear_partner(hazy: Path, clear_images: list[Path]) -> Path | None:
+    """The clear image of the same name, else the one ending in the same number (FRIDA's U080-000001
+    ↔ LIma-000001)."""
+    by_name = {p.name: p for p in clear_images}
+    if hazy.name in by_name:
+        return by_name[hazy.name]
+    number = re.search(r"(\d+)$", hazy.stem)
+    if number:
+        for candidate in clear_images:
+            found = re.search(r"(\d+)$", candidate.stem)
+            if found and int(found.group(1)) == int(number.group(1)):
+                return candidate
+    return None
+
+
+def evaluate_image(frame: np.ndarray, restored: np.ndarray, clear: np.ndarray | None, fade: float) -> dict:
+    scores = {"fade": fade, **blind_contrast(frame, restored)}
+    if clear is not None:
+        if clear.shape != frame.shape:
+            clear = cv2.resize(clear, (frame.shape[1], frame.shape[0]), interpolation=cv2.INTER_AREA)
+        scores.update(psnr=psnr(clear, restored), ssim=ssim(clear, restored))
+    return scores
+
+
+def _mean(values: list[float]) -> float:
+    finite = [v for v in values if v is not None and math.isfinite(v)]
+    return float(np.mean(finite)) if finite else math.nan
+
+
+def _fmt(value: float | None, width: int = 7, digits: int = 3) -> str:
+    return f"{'-':>{width}}" if value is None or not math.isfinite(value) else f"{value:>{width}.{digits}f}"
+
+
+def contact_sheet(rows: list[list[np.ndarray]], path: Path, width: int = 256) -> None:
+    """Rows of (input | default | tuned) thumbnails, `width` px each, as one PNG."""
+    lines = []
+    for images in rows:
+        scale = width / images[0].shape[1]
+        size = (width, max(1, round(images[0].shape[0] * scale)))
+        lines.append(
+            np.concatenate([cv2.resize(im, size, interpolation=cv2.INTER_AREA) for im in images], axis=1)
+        )
+    write_image(path, np.concatenate(lines, axis=0))
+
+
+def cli_eval_dehaze(args: argparse.Namespace) -> int:
+    folders = [Path(f) for f in args.hazy_dirs]
+    hazy = {folder: list_images(folder) for folder in folders}
+    clear_images = list_images(Path(args.clear)) if args.clear else []
+    model = resolve_model("dehaze", args.model)
+    fade = FadeDensity()
+    frames = {path: read_image(path) for paths in hazy.values() for path in paths}
+
+    def fog_density(frame: np.ndarray) -> float:
+        with torch.no_grad():
+            return float(fade(frame_to_image(torch.from_numpy(frame)))[0])
+
+    configs: dict[Path, dict[str, DehazeParams]] = {}
+    for folder, paths in hazy.items():
+        configs[folder] = {"default": DehazeParams()}
+        if args.params:
+            configs[folder]["tuned"] = load_params(args.params)
+        elif args.tune:
+            sample = [frame_to_image(torch.from_numpy(frames[p])) for p in paths[: args.tune_images]]
+            print(f"{folder}: tuning on {len(sample)} image(s) ...", file=sys.stderr)
+            configs[folder]["tuned"] = tune(sample, args.particles, args.iters, seed=0, fade=fade).params
+
+    totals: dict[str, dict[str, list[float]]] = {}
+    sheet_rows = []
+    for folder, paths in hazy.items():
+        names = list(configs[folder])
+        dehazers = {name: Dehazer(model, args.threads, params) for name, params in configs[folder].items()}
+        print(f"\n{folder}  ({', '.join(f'{n}: {_describe(p)}' for n, p in configs[folder].items())})")
+        header = f"{'image':<24}{'FADE in':>8}" + "".join(
+            f" | {n:<7}{'FADE':>7}{'e':>7}{'r':>7}{'Σ%':>7}{'PSNR':>7}{'SSIM':>7}" for n in names
+        )
+        print(header)
+        folder_scores: dict[str, dict[str, list[float]]] = {n: {m: [] for m in METRICS} for n in names}
+        input_fades = []
+        for path in paths:
+            frame = frames[path]
+            partner = clear_partner(path, clear_images) if clear_images else None
+            clear = read_image(partner) if partner else None
+            input_fade = fog_density(frame)
+            input_fades.append(input_fade)
+            line = f"{path.name:<24}{input_fade:>8.3f}"
+            restored_all = []
+            for name in names:
+                restored = dehazers[name](frame).restored
+                restored_all.append(restored)
+                scores = evaluate_image(frame, restored, clear, fog_density(restored))
+                for metric in METRICS:
+                    folder_scores[name][metric].append(scores.get(metric, math.nan))
+                line += f" | {'':<7}" + "".join(
+                    _fmt(scores.get(m), 7, 3 if m != "psnr" else 2) for m in METRICS
+                )
+            print(line)
+            if len(sheet_rows) < args.sheet_rows:
+                sheet_rows.append([frame, *restored_all])
+        line = f"{'mean':<24}{_mean(input_fades):>8.3f}"
+        for name in names:
+            means = {m: _mean(folder_scores[name][m]) for m in METRICS}
+            line += f" | {'':<7}" + "".join(_fmt(means[m], 7, 3 if m != "psnr" else 2) for m in METRICS)
+            for metric, values in folder_scores[name].items():
+                totals.setdefault(name, {m: [] for m in METRICS})[metric].extend(values)
+        print(line)
+    if len(folders) > 1:
+        print(
+            "\nall folders: "
+            + "; ".join(
+                f"{name}: " + ", ".join(f"{m} {_mean(v):.3f}" for m, v in metrics.items())
+                for name, metrics in totals.items()
+            )
+        )
+    if args.sheet:
+        contact_sheet(sheet_rows, Path(args.sheet))
+        print(f"\ncontact sheet (input | {' | '.join(names)}): {args.sheet}")
+    return 0
+
+
+def _describe(params: DehazeParams) -> str:
+    return f"W_d={params.W_d:.3f} ω={params.omega:.3f} t0={params.t0:.3f}"

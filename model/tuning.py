@@ -1,0 +1,224 @@
+"""Tuning the dehazing parameters (W_d, ω, t0) on FADE: Padmini & Shankar's PSO, and an optional
+gradient refinement of the best particle. Host side; `fogsight tune` is the command."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from fogsight.runtime.errors import FogsightError
+from fogsight.runtime.images import read_image
+from fogsight.runtime.params import BOUNDS, DehazeParams
+from fogsight.runtime.version import __version__
+
+from .dehaze import frame_to_image
+from .fade import FadeDensity
+from .modules import Dehaze
+from .pso import particle_swarm
+
+PARAM_NAMES = tuple(BOUNDS)  # W_d, omega, t0: the columns of a particle
+LOWER = torch.tensor([BOUNDS[name][0] for name in PARAM_NAMES], dtype=torch.float64)
+UPPER = torch.tensor([BOUNDS[name][1] for name in PARAM_NAMES], dtype=torch.float64)
+
+
+@dataclass
+class TuneResult:
+    params: DehazeParams
+    fade: float  # mean FADE of the restored images with `params`
+    input_fade: float  # mean FADE of the hazy inputs
+    history: list[float]  # best mean FADE after each PSO iteration
+    refine: dict | None  # {"steps", "before", "after", "kept"} when a refinement ran
+    seconds: float
+
+
+def mean_fade_of_restored(
+    images: list[torch.Tensor], rows: torch.Tensor, dehaze: Dehaze, fade: FadeDensity
+) -> torch.Tensor:
+    """Mean FADE over the images of each parameter row: (N, 3) rows → (N,), one batched pass per image.
+
+    Args:
+        images: each (1, 3, H, W) float in [0, 1], RGB.
+        rows: (N, 3) columns W_d, omega, t0.
+    """
+    rows = rows.to(torch.float32)
+    total = torch.zeros(rows.shape[0])
+    for image in images:
+        restored = dehaze(image, rows[:, 0], rows[:, 1], rows[:, 2]).restored
+        total = total + fade(restored)
+    return total / len(images)
+
+
+def refine_by_gradient(
+    images: list[torch.Tensor], start: torch.Tensor, steps: int, dehaze: Dehaze, fade: FadeDensity
+) -> tuple[torch.Tensor, float, float]:
+    """Projected Adam on mean FADE from `start` (3,), inside the bounds; returns the best point
+    seen (start included), the FADE at the start and the best FADE."""
+    span = (UPPER - LOWER).to(torch.float32)
+    lower = LOWER.to(torch.float32)
+    # Optimise in units of the search range so one learning rate suits all three parameters.
+    unit = ((start.to(torch.float32) - lower) / span).clone().requires_grad_()
+    optimiser = torch.optim.Adam([unit], lr=0.02)
+    best, best_value, first = start.clone(), float("inf"), float("nan")
+    for step in range(steps + 1):
+        optimiser.zero_grad()
+        value = mean_fade_of_restored(images, (lower + unit * span).unsqueeze(0), dehaze, fade)[0]
+        current = float(value.detach())
+        if step == 0:
+            first = current
+        if current < best_value:
+            # Back to float64 inside the bounds: float32 rounding may step just outside them.
+            best = torch.minimum(
+                torch.maximum((lower + unit.detach() * span).to(torch.float64), LOWER), UPPER
+            )
+            best_value = current
+        if step == steps or not torch.isfinite(value):
+            break
+        value.backward()
+        optimiser.step()
+        with torch.no_grad():
+            unit.clamp_(0.0, 1.0)
+    return best, first, best_value
+
+
+def tune(
+    images: list[torch.Tensor],
+    particles: int = 20,
+    iterations: int = 20,
+    seed: int = 0,
+    refine_steps: int = 0,
+    on_iteration=None,
+    dehaze: Dehaze | None = None,
+    fade: FadeDensity | None = None,
+) -> TuneResult:
+    """PSO over (W_d, ω, t0) minimising the mean FADE of the restored images (inertia 0.5, c1 = c2 = 2)."""
+    dehaze = dehaze or Dehaze()
+    fade = fade or FadeDensity()
+    start = time.perf_counter()
+    with torch.no_grad():
+        input_fade = float(torch.stack([fade(image)[0] for image in images]).mean())
+    swarm = particle_swarm(
+        lambda rows: mean_fade_of_restored(images, rows, dehaze, fade),
+        LOWER,
+        UPPER,
+        particles=particles,
+        iterations=iterations,
+        inertia=0.5,
+        c1=2.0,
+        c2=2.0,
+        seed=seed,
+        on_iteration=on_iteration,
+    )
+    best, best_value, refine = swarm.best, swarm.best_value, None
+    if refine_steps > 0:
+        point, before, after = refine_by_gradient(images, swarm.best, refine_steps, dehaze, fade)
+        kept = after < best_value
+        refine = {"steps": refine_steps, "before": before, "after": after, "kept": kept}
+        if kept:
+            best, best_value = point, after
+    params = DehazeParams(
+        **{name: float(value) for name, value in zip(PARAM_NAMES, best.tolist(), strict=True)}
+    )
+    return TuneResult(params, best_value, input_fade, swarm.history, refine, time.perf_counter() - start)
+
+
+def result_document(
+    result: TuneResult, images: list[str], particles: int, iterations: int, seed: int
+) -> dict:
+    """The params.json document: the parameters first, then how they were found."""
+    return {
+        **result.params.as_dict(),
+        "fade": result.fade,
+        "input_fade": result.input_fade,
+        "history": result.history,
+        "refine": result.refine,
+        "images": images,
+        "pso": {
+            "particles": particles,
+            "iterations": iterations,
+            "inertia": 0.5,
+            "c1": 2.0,
+            "c2": 2.0,
+            "seed": seed,
+        },
+        "seconds": round(result.seconds, 2),
+        "fogsight_version": __version__,
+    }
+
+
+def plot_convergence(history: list[float], path: Path, title: str) -> None:
+    """Best fog density against iteration (Padmini & Shankar's Fig. 10)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(figsize=(5, 3.5), dpi=120)
+    axes.plot(range(1, len(history) + 1), history, marker="o", markersize=3)
+    axes.set_xlabel("iteration")
+    axes.set_ylabel("best fog density (FADE)")
+    axes.set_title(title, fontsize=9)
+    axes.grid(alpha=0.3)
+    figure.tight_layout()
+    figure.savefig(path)
+    plt.close(figure)
+
+
+class _Progress:
+    """One status line on a terminal, one line per iteration otherwise."""
+
+    def __init__(self, label: str, iterations: int):
+        self.label, self.iterations = label, iterations
+        self.live = sys.stderr.isatty()
+
+    def __call__(self, iteration: int, best: float) -> None:
+        bar = "#" * (20 * iteration // self.iterations)
+        line = f"{self.label} [{bar:<20}] iteration {iteration}/{self.iterations}  best FADE {best:.4f}"
+        print(
+            ("\r" + line) if self.live else line, end="" if self.live else "\n", file=sys.stderr, flush=True
+        )
+        if self.live and iteration == self.iterations:
+            print(file=sys.stderr)
+
+
+def cli_tune(args: argparse.Namespace) -> int:
+    if args.iters < 1 or args.particles < 1 or args.refine < 0:
+        raise FogsightError("--iters and --particles must be at least 1, --refine at least 0")
+    frames = {name: read_image(name) for name in args.inputs}
+    for name, frame in frames.items():
+        if min(frame.shape[:2]) < 16:
+            raise FogsightError(f"{name}: {frame.shape[1]}×{frame.shape[0]} px is too small for FADE (16×16)")
+    out = Path(args.out)
+    groups = [[name] for name in frames] if args.per_image else [list(frames)]
+    for group in groups:
+        images = [frame_to_image(torch.from_numpy(frames[name])) for name in group]
+        label = Path(group[0]).name if len(group) == 1 else f"{len(group)} images"
+        result = tune(
+            images, args.particles, args.iters, args.seed, args.refine, _Progress(label, args.iters)
+        )
+        target = out if not args.per_image else out.with_name(f"{out.stem}-{Path(group[0]).stem}{out.suffix}")
+        target.parent.mkdir(parents=True, exist_ok=True)
+        document = result_document(result, group, args.particles, args.iters, args.seed)
+        target.write_text(json.dumps(document, indent=2) + "\n")
+        p = result.params
+        print(
+            f"{label}: W_d={p.W_d:.4f} omega={p.omega:.4f} t0={p.t0:.4f}  "
+            f"FADE {result.input_fade:.4f} -> {result.fade:.4f}  ({result.seconds:.1f} s) -> {target}"
+        )
+        if result.refine:
+            r = result.refine
+            verdict = "kept" if r["kept"] else "not kept"
+            change = f"FADE {r['before']:.4f} -> {r['after']:.4f}"
+            print(f"  gradient refinement, {r['steps']} steps: {change} ({verdict})")
+        if args.plot:
+            plot = Path(args.plot)
+            if args.per_image:
+                plot = plot.with_name(f"{plot.stem}-{Path(group[0]).stem}{plot.suffix}")
+            plot.parent.mkdir(parents=True, exist_ok=True)
+            plot_convergence(result.history, plot, f"PSO on FADE: {label}")
+    return 0
