@@ -15,7 +15,7 @@ from fogsight.runtime.camera import DEFAULT_CAMERA, Camera
 from fogsight.runtime.modelinfo import make_metadata
 from fogsight.runtime.version import __version__
 
-from .exporter import OPSET, _dynamic_frame_dims, _quiet_exporter, _save_atomically, check_dynamic_input
+from .exporter import OPSET, _save_atomically, export_frame_graph
 
 VISIBILITY_OUTPUTS = VisibilityResult._fields
 
@@ -85,20 +85,8 @@ def camera_inputs(camera: Camera) -> dict[str, np.ndarray]:
 @functools.lru_cache(maxsize=4)
 def _visibility_graph(hyper: tuple[tuple[str, float | int], ...]) -> bytes:
     """The serialised graph for one set of hyper-parameters, exported once per process."""
-    module = VisibilityFrame(Visibility(**dict(hyper))).eval()
-    frame = torch.from_numpy(np.random.default_rng(0).integers(0, 256, (96, 128, 3), dtype=np.uint8))
+    module = VisibilityFrame(Visibility(**dict(hyper)))
     scalars = tuple(torch.from_numpy(v) for v in camera_inputs(DEFAULT_CAMERA).values())
-    with _quiet_exporter():
-        program = torch.onnx.export(
-            module,
-            (frame, *scalars),
-            dynamo=True,
-            dynamic_shapes=(_dynamic_frame_dims(module.visibility.min_side()), *([None] * len(scalars))),
-            input_names=["frame", *CAMERA_INPUTS],
-            output_names=list(VISIBILITY_OUTPUTS),
-            opset_version=OPSET,
-            verbose=False,
-        )
-    model = program.model_proto
-    check_dynamic_input(model, "frame", (0, 1))
-    return model.SerializeToString()
+    return export_frame_graph(
+        module, scalars, module.visibility.min_side(), list(CAMERA_INPUTS), tuple(VISIBILITY_OUTPUTS)
+    )

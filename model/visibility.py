@@ -439,6 +439,28 @@ def vanishing_point(
 # -- 5. region growing ----------------------------------------------------------------------------
 
 
+def blocking_edges(edges: Edges, fog_slope: torch.Tensor) -> torch.Tensor:
+    """The edge pixels that stop the region growing: all but the gentle brightening of the fog itself.
+
+    In light fog the road's luminance rises towards the horizon by up to about 0.54·(A∞ − R)/(v_i − v_h)
+    grey levels per row (the slope at the inflection point), more than Canny's high threshold once
+    v_i − v_h is under about ten rows: Canny marks the fog's own transition, a horizontal edge across the
+    whole road just below the horizon, and no column would cross it. An edge pixel whose gradient points
+    straight down the image (the vertical sector of `non_maximum_suppression`: |gy| ≥ tan 67.5°·|gx|),
+    brighter above (gy < 0) and less steep than `fog_slope` is therefore let through; lane markings,
+    object outlines, the vehicle's shadow (darker above) and any steeper step still block.
+
+    Args:
+        edges: Edges of the frame; fog_slope: () grey levels per pixel.
+    Returns:
+        (H, W) float 0/1.
+    """
+    fog_like = (
+        (edges.gy.abs() >= 2.41421356 * edges.gx.abs()) & (edges.gy < 0) & (edges.magnitude < fog_slope)
+    )
+    return edges.edges * (1.0 - fog_like.to(edges.edges.dtype))
+
+
 def growth_conditions(
     grey: torch.Tensor,
     edges: torch.Tensor,
@@ -773,7 +795,7 @@ class Hyper(NamedTuple):
     seed_half_width: float = 0.1  # of the frame width, either side of the principal point
     seed_rows: int = 4  # bottom rows averaged into the seed's grey level
     seed_tolerance: float = 200.0  # grey levels from the seed
-    step_tolerance: float = 12.0  # grey levels from the pixel below
+    step_tolerance: float = 12.0  # grey levels from the pixel below; also the steepest fog edge let through
     band_slack: int = 2  # rows a band column may stop short of the region's top
     band_width: int = 32  # most central band columns of the per-row median
     above_horizon: float = 5.0  # rows the band must rise above the horizon (the region enters the sky)
@@ -848,7 +870,7 @@ def estimate_visibility(
 
     conditions = growth_conditions(
         grey,
-        edges.edges,
+        blocking_edges(edges, t(h.step_tolerance)),
         cx,
         t(h.seed_half_width) * width,
         h.seed_rows,

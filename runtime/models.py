@@ -2,12 +2,20 @@
 
 from __future__ import annotations
 
+import importlib
 import os
 import sys
 from pathlib import Path
 
 from .errors import FogsightError
 from .version import __version__
+
+# graph → the host-side function that exports it (module:function), imported only when needed.
+_EXPORTERS = {
+    "dehaze": "fogsight.export.exporter:export_dehaze",
+    "fade": "fogsight.export.exporter:export_fade",
+    "visibility": "fogsight.export.visibility_export:export_visibility",
+}
 
 
 def cache_dir() -> Path:
@@ -35,13 +43,14 @@ def resolve_model(graph: str, explicit: str | Path | None) -> Path:
     path = default_model_path(graph)
     if path.is_file():
         return path
+    module_name, function_name = _EXPORTERS[graph].split(":")
     try:
-        from fogsight.export import exporter
+        export = getattr(importlib.import_module(module_name), function_name)
     except ImportError:
         raise FogsightError(
             f"no {graph} model at {path}: make it on a host with `fogsight export {graph} --out {path}` "
             "(needs the host extra) or pass --model"
         ) from None
     print(f"exporting the {graph} model into {path} (once)", file=sys.stderr)
-    getattr(exporter, f"export_{graph}")(path)
+    export(path)
     return path

@@ -133,3 +133,11 @@ def test_foggy_frame_through_ort_gives_the_visibility(session):
     assert abs(float(out["v_h"]) - truth["v_h"]) < 3.0
     assert abs(float(out["d_vis"]) / truth["visibility_m"] - 1) < 0.15
     assert math.isfinite(float(out["fit_error"]))
+
+
+def test_runtime_reads_the_inputs_and_outputs_the_exporter_writes():
+    from fogsight.model.visibility_module import CAMERA_INPUTS as exported_inputs
+    from fogsight.runtime import visibility as runtime
+
+    assert tuple(runtime.OUTPUTS) == tuple(VISIBILITY_OUTPUTS)
+    assert tuple(runtime.CAMERA_INPUTS) == tuple(exported_inputs)

@@ -41,7 +41,9 @@ def _run_device_python(code: str, env_cache) -> subprocess.CompletedProcess:
 def test_runtime_and_mobile_stub_import_without_host_packages(tmp_path):
     result = _run_device_python(
         """
-        import fogsight.runtime, fogsight.mobile_stub, fogsight.runtime.dehaze, fogsight.runtime.cli
+        import fogsight.runtime, fogsight.mobile_stub, fogsight.runtime.cli
+        import fogsight.runtime.dehaze, fogsight.runtime.fade, fogsight.runtime.visibility
+        import fogsight.runtime.synth, fogsight.runtime.temporal, fogsight.runtime.advisory
         try:
             import torch
         except ImportError:

@@ -1,0 +1,257 @@
+"""Visibility on the device: the per-frame graph in onnxruntime, its temporal integration and the advisory.
+
+`VisibilityEstimator` runs the exported per-frame graph (fog detection, horizon, inflection row) on one
+frame with the camera of a ``camera.toml``; `VisibilityTracker` integrates its estimates over a drive
+(Negru & Nedevschi 2014):
+
+* the horizon is the vanishing point with the highest consensus score over the last N frames
+  (`HorizonFilter`), the calibrated one until a frame gives a vanishing point;
+* the inflection row is filtered robustly over the last M valid frames (`InflectionFilter`, a median)
+  and holds through frames without an estimate (no band, no inflection point);
+* k and d_vis are recomputed from the filtered rows with θ from the filtered horizon
+  (``Camera.visibility_from_inflection``), then the fog class and the safe speed (`advise`), with
+  ``visibility_at_least_m`` beyond what the camera resolves.
+
+The inflection row is filtered as its separation from the horizon the frame's own fit used
+(``v_i − v_h`` of that frame) and placed below the filtered horizon: the car's pitch moves both rows
+together by several pixels, and a median of raw rows taken against a horizon from another frame
+would carry that motion into d_vis. The distance depends only on that separation (and weakly on θ).
+
+numpy and onnxruntime only: this module runs on the device install.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .advisory import Advisory, advise, resolvable_visibility_m
+from .camera import Camera
+from .errors import FogsightError
+from .session import open_session
+from .temporal import HorizonFilter, InflectionFilter
+
+GRAPH = "visibility"
+# The graph's camera inputs after the frame, in order (the keys of camera.toml).
+CAMERA_INPUTS = ("focal_px", "cx", "cy", "mount_height_m", "pitch_deg")
+OUTPUTS = (
+    "v_h",
+    "vp_score",
+    "vanishing_point",
+    "v_i",
+    "band",
+    "band_top",
+    "fit_error",
+    "road",
+    "airlight",
+    "valid",
+    "fog",
+    "k",
+    "d_vis",
+)
+DEFAULT_MIN_VP_LINES = 3.0
+
+
+@dataclass(frozen=True)
+class FrameVisibility:
+    """The per-frame graph's estimate, SI units (rows in px, k in 1/m, d_vis in m).
+
+    ``v_h`` is the horizon the frame's fit used: its vanishing point's row when ``vp_found``, else the
+    calibrated one. ``v_i``, ``fit_error``, ``road`` and ``airlight`` are ``None`` without a valid
+    inflection point; ``k_per_m`` and ``d_vis_m`` are ``None`` without fog.
+    """
+
+    v_h: float
+    vp_score: float
+    vanishing_point: tuple[float, float]
+    vp_found: bool
+    band: tuple[int, int]
+    band_top: int
+    valid: bool
+    fog: bool
+    v_i: float | None
+    fit_error: float | None
+    road: float | None
+    airlight: float | None
+    k_per_m: float | None
+    d_vis_m: float | None
+
+    @property
+    def separation_px(self) -> float | None:
+        """``v_i − v_h`` of this frame (px), ``None`` without an inflection point."""
+        return None if self.v_i is None else self.v_i - self.v_h
+
+
+class VisibilityEstimator:
+    """One onnxruntime session of the visibility graph, fed the camera of a ``camera.toml``.
+
+    ``estimator(frame)`` with an (H, W, 3) uint8 RGB frame of the camera's size → `FrameVisibility`.
+    """
+
+    def __init__(self, model: str | Path, camera: Camera, threads: int | None = None):
+        self.session, self.metadata = open_session(model, GRAPH, threads)
+        self.camera = camera
+        self.min_side = int(self.metadata.get("min_side", 1))
+        hyper = self.metadata.get("hyper") or {}
+        self.min_vp_lines = float(hyper.get("min_vp_lines", DEFAULT_MIN_VP_LINES))
+        self._camera_feed = {
+            name: np.asarray(getattr(camera, name), dtype=np.float32) for name in CAMERA_INPUTS
+        }
+        self._outputs = [o.name for o in self.session.get_outputs()]
+        missing = sorted(set(OUTPUTS) - set(self._outputs))
+        if missing:
+            raise FogsightError(f"{model}: the visibility model has no output {missing[0]!r}")
+
+    def run(self, frame: np.ndarray) -> dict[str, np.ndarray]:
+        """The graph's raw outputs for one frame, by name."""
+        if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8 or frame.ndim != 3:
+            raise FogsightError("frame must be an (H, W, 3) uint8 RGB array")
+        height, width, channels = frame.shape
+        if channels != 3:
+            raise FogsightError(f"frame must have 3 channels (RGB), got {channels}")
+        if (width, height) != (self.camera.width, self.camera.height):
+            raise FogsightError(
+                f"frame is {width}×{height} px but the camera is {self.camera.width}×{self.camera.height}"
+            )
+        if min(height, width) < self.min_side:
+            raise FogsightError(f"frame is {width}×{height} px; the graph needs {self.min_side} px a side")
+        values = self.session.run(None, {"frame": np.ascontiguousarray(frame), **self._camera_feed})
+        return dict(zip(self._outputs, values, strict=True))
+
+    def __call__(self, frame: np.ndarray) -> FrameVisibility:
+        return frame_visibility(self.run(frame), self.min_vp_lines)
+
+
+def frame_visibility(
+    out: dict[str, np.ndarray], min_vp_lines: float = DEFAULT_MIN_VP_LINES
+) -> FrameVisibility:
+    """The typed per-frame result from the graph's outputs."""
+    valid = bool(out["valid"])
+    fog = bool(out["fog"])
+    d_vis = float(out["d_vis"])
+    score = float(out["vp_score"])
+    u, v = (float(x) for x in np.asarray(out["vanishing_point"]).reshape(2))
+    left, right = (int(x) for x in np.asarray(out["band"]).reshape(2))
+    return FrameVisibility(
+        v_h=float(out["v_h"]),
+        vp_score=score,
+        vanishing_point=(u, v),
+        vp_found=score >= min_vp_lines,
+        band=(left, right),
+        band_top=int(out["band_top"]),
+        valid=valid,
+        fog=fog,
+        v_i=float(out["v_i"]) if valid else None,
+        fit_error=float(out["fit_error"]) if valid else None,
+        road=float(out["road"]) if valid else None,
+        airlight=float(out["airlight"]) if valid else None,
+        k_per_m=float(out["k"]) if fog else None,
+        d_vis_m=d_vis if fog and math.isfinite(d_vis) else None,
+    )
+
+
+@dataclass(frozen=True)
+class TrackedVisibility:
+    """The integrated estimate after one frame, SI units.
+
+    ``horizon_row`` and ``inflection_row`` are the filtered rows (px); ``k_per_m`` and
+    ``visibility_m`` are computed from them (``None`` without fog); ``advisory`` carries the fog class,
+    the safe speed and ``visibility_at_least_m`` when the visibility is beyond ``resolvable_m``.
+    """
+
+    frame: FrameVisibility
+    horizon_row: float
+    horizon_from_calibration: bool
+    horizon_consensus: float
+    horizon_age_frames: int
+    inflection_row: float | None
+    inflection_valid_in_window: int
+    inflection_age_frames: int
+    fog: bool
+    k_per_m: float | None
+    visibility_m: float | None
+    resolvable_m: float
+    advisory: Advisory
+
+    @property
+    def visibility_at_least_m(self) -> float | None:
+        return self.advisory.visibility_at_least_m
+
+
+class VisibilityTracker:
+    """Temporal integration of per-frame estimates: filtered horizon and inflection row, then advisory.
+
+    ``estimator`` is a `VisibilityEstimator` (or any callable frame → `FrameVisibility`, for tests);
+    ``update(frame)`` runs it, ``integrate(estimate)`` takes a per-frame estimate directly.
+
+    Args:
+        camera: the camera of the frames (λ, the calibrated horizon, the resolvable distance).
+        horizon_window: N, frames over which the best vanishing point is kept (default 3 s at 25 fps).
+        inflection_window: M, valid frames in the median of the inflection row.
+        max_hold: frames an inflection estimate holds without a new valid one.
+        min_consensus: least vanishing-point score that sets the horizon.
+        friction: "wet", "dry" or a coefficient, for the safe speed.
+    """
+
+    def __init__(
+        self,
+        estimator,
+        camera: Camera,
+        *,
+        horizon_window: int = 75,
+        inflection_window: int = 15,
+        max_hold: int = 125,
+        min_consensus: float | None = None,
+        friction: float | str = "wet",
+    ):
+        self.estimator = estimator
+        self.camera = camera
+        self.friction = friction
+        if min_consensus is None:
+            min_consensus = float(getattr(estimator, "min_vp_lines", DEFAULT_MIN_VP_LINES))
+        self.horizon = HorizonFilter(camera.horizon_row(), horizon_window, min_consensus)
+        self.separation = InflectionFilter(inflection_window, max_hold)
+        self.frames = 0
+
+    def update(self, frame: np.ndarray) -> TrackedVisibility:
+        """Run the estimator on one frame and integrate it."""
+        return self.integrate(self.estimator(frame))
+
+    def integrate(self, estimate: FrameVisibility) -> TrackedVisibility:
+        """Integrate one per-frame estimate."""
+        self.frames += 1
+        vp_row = estimate.vanishing_point[1] if estimate.vp_found else None
+        horizon = self.horizon.update(vp_row, estimate.vp_score if estimate.vp_found else None)
+        # The separation is measured against the horizon the frame's own fit used when that was the
+        # frame's vanishing point; otherwise the fit used the calibrated horizon, and the filtered one
+        # (from other frames' vanishing points) is the better reference.
+        separation = None
+        if estimate.v_i is not None:
+            reference = estimate.v_h if estimate.vp_found else horizon.row
+            separation = estimate.v_i - reference
+        filtered = self.separation.update(separation)
+        v_h = horizon.row
+        v_i = None if filtered.row is None else v_h + filtered.row
+        k = visibility = None
+        if v_i is not None and v_i > v_h:
+            k, visibility = self.camera.visibility_from_inflection(v_i, v_h)
+        resolvable = resolvable_visibility_m(self.camera, v_h)
+        advisory = advise(visibility, friction=self.friction, resolvable_m=resolvable)
+        return TrackedVisibility(
+            frame=estimate,
+            horizon_row=v_h,
+            horizon_from_calibration=horizon.from_calibration,
+            horizon_consensus=horizon.consensus,
+            horizon_age_frames=horizon.age_frames,
+            inflection_row=v_i,
+            inflection_valid_in_window=filtered.valid_in_window,
+            inflection_age_frames=filtered.age_frames,
+            fog=k is not None,
+            k_per_m=k,
+            visibility_m=visibility,
+            resolvable_m=resolvable,
+            advisory=advisory,
+        )

@@ -1,0 +1,114 @@
+"""`fogsight export visibility`, `fogsight eval visibility` (generated drives, FRIDA) and
+`fogsight bench visibility` on small configurations."""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("torch")
+
+from fogsight.export.visibility_eval import (
+    FRIDA_FOLDERS,
+    evaluate_frida,
+    frida_camera,
+    frida_depth_check,
+    parse_ks,
+)
+from fogsight.runtime.cli import main
+from fogsight.runtime.errors import FogsightError
+from fogsight.runtime.visibility import VisibilityEstimator
+
+from ..conftest import SHARED
+
+FRIDA_DIR = SHARED / "data" / "frida"
+
+
+def test_eval_visibility_prints_the_table_and_the_targets(visibility_model, capsys):
+    code = main(
+        [
+            "eval",
+            "visibility",
+            "--frames",
+            "6",
+            "--settle",
+            "2",
+            "--ks",
+            "0.03,0",
+            "--model",
+            str(visibility_model),
+        ]
+    )
+    out = capsys.readouterr().out
+    assert code == 0
+    lines = out.splitlines()
+    fog = next(line for line in lines if line.strip().startswith("0.030"))
+    clear = next(line for line in lines if line.strip().startswith("0.000"))
+    true_m, estimate_m = (float(v) for v in fog.split()[1:3])
+    assert true_m == 100.0 and abs(estimate_m / true_m - 1) < 0.10
+    assert clear.split()[1:3] == ["none", "none"] and clear.split()[-1] == "100%"
+    assert "median relative error <= 5 % from 30 to 300 m: met" in out
+    assert "the clear drive says no fog: met" in out
+
+
+def test_eval_visibility_rejects_bad_options(visibility_model, capsys):
+    assert (
+        main(["eval", "visibility", "--frames", "4", "--settle", "4", "--model", str(visibility_model)]) == 2
+    )
+    assert "--settle" in capsys.readouterr().err
+    with pytest.raises(FogsightError):
+        parse_ks("0.03,0.5")
+
+
+def test_export_visibility_writes_the_model_with_the_camera(tmp_path, capsys):
+    import json
+
+    import onnx
+
+    camera = tmp_path / "camera.toml"
+    camera.write_text(
+        "[camera]\nwidth = 320\nheight = 240\nfocal_px = 380.0\ncx = 160.0\ncy = 120.0\n"
+        "mount_height_m = 1.2\npitch_deg = 3.0\n",
+        encoding="utf-8",
+    )
+    out = tmp_path / "vis.onnx"
+    assert main(["export", "visibility", "--camera", str(camera), "--out", str(out)]) == 0
+    meta = json.loads({p.key: p.value for p in onnx.load(str(out)).metadata_props}["fogsight"])
+    assert meta["graph"] == "visibility" and meta["camera"]["focal_px"] == 380.0
+    assert main(["export", "visibility", "--camera", str(tmp_path / "missing.toml")]) == 2
+
+
+def test_bench_visibility_prints_timings(visibility_model, capsys):
+    code = main(
+        ["bench", "visibility", "--runs", "1", "--sizes", "512x383", "--model", str(visibility_model)]
+    )
+    out = capsys.readouterr().out
+    assert code == 0
+    assert "machine:" in out and "versions:" in out and "512x383" in out
+    assert "target <= 3 ms per 512x383 frame on 1 thread:" in out
+
+
+@pytest.fixture(scope="module")
+def frida():
+    if not FRIDA_DIR.is_dir():
+        pytest.skip(f"FRIDA needs {FRIDA_DIR} (the development data), absent here")
+    return FRIDA_DIR
+
+
+def test_frida_camera_matches_the_calibration_and_the_depth_maps(frida):
+    camera = frida_camera(frida)
+    assert (camera.width, camera.height) == (640, 480)
+    assert camera.focal_px == pytest.approx(6e-3 / 10.4e-6)
+    assert camera.mount_height_m == 1.38 and camera.pitch_deg == -2.0
+    assert camera.horizon_row() > camera.cy  # looking above the road: the horizon below the centre
+    lam, v_h = frida_depth_check(frida, camera)
+    assert lam == pytest.approx(camera.lam(), rel=0.02)
+    assert abs(v_h - camera.horizon_row()) < 4.0
+
+
+def test_frida_homogeneous_fog_within_10_percent_of_80_m(frida, visibility_model):
+    camera = frida_camera(frida)
+    results = {r.folder: r for r in evaluate_frida(VisibilityEstimator(visibility_model, camera, 1), frida)}
+    assert set(results) == set(FRIDA_FOLDERS)
+    homogeneous = results["hazy_U080"]
+    assert homogeneous.images == 18 and len(homogeneous.estimates) >= 5
+    assert abs(homogeneous.relative_error) <= 0.10
