@@ -208,33 +208,14 @@ def test_parameters_come_from_pyfade(params):
 # --------------------------------------------------------------------------------------------- ONNX
 
 
-@pytest.fixture(scope="module")
-def onnx_session(params):
-    ort = pytest.importorskip("onnxruntime")
-    pytest.importorskip("onnxscript")
-    module = fade.FadeDensity(params).eval()
-    example = torch.rand(2, 3, 64, 96)
-    dims = {0: torch.export.Dim("batch", min=1), 2: torch.export.Dim("height", min=16)}
-    dims[3] = torch.export.Dim("width", min=16)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        program = torch.onnx.export(
-            module, (example,), dynamo=True, dynamic_shapes=(dims,), input_names=["images"], verbose=False
-        )
-    session = ort.InferenceSession(
-        program.model_proto.SerializeToString(), providers=["CPUExecutionProvider"]
-    )
-    return module, session
+@pytest.mark.parametrize("size", [(64, 96), (101, 147), (16, 16)])
+def test_onnx_graph_matches_torch(size, fade_model, params):
+    # The device graph (uint8 frame in, density out), exported once per session.
+    from fogsight.model.modules import FadeFrame
+    from fogsight.runtime.fade import FogDensity
 
-
-@pytest.mark.parametrize("shape", [(2, 3, 64, 96), (3, 3, 101, 147), (1, 3, 16, 16)])
-def test_onnx_export_matches_torch(shape, onnx_session):
-    module, session = onnx_session
-    batch, _, height, width = shape
-    frames = [_smooth(height, width, seed=10 + i) for i in range(batch)]
-    images = torch.from_numpy(np.stack(frames)).permute(0, 3, 1, 2).float().contiguous()
-    images[0, :, : height // 2, : width // 2] = 0.5  # some dropped patches
-    expected = module(images).numpy()
-    (got,) = session.run(None, {"images": images.numpy()})
-    assert got.shape == (batch,)
-    np.testing.assert_allclose(got, expected, rtol=1e-4)
+    height, width = size
+    frame = _uint8(_smooth(height, width, seed=10 + height))
+    frame[: height // 2, : width // 2] = 128  # a flat corner: some dropped patches
+    expected = float(FadeFrame(fade.FadeDensity(params))(torch.from_numpy(frame)))
+    assert FogDensity(fade_model, threads=1)(frame) == pytest.approx(expected, rel=1e-4)
