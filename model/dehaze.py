@@ -125,10 +125,13 @@ def min_filter(x: torch.Tensor, size: int, stride: int = 1) -> torch.Tensor:
         (B, C, H, W), or (B, C, h, w) on the grid.
     """
     r = size // 2
-    offset = (stride - 1) // 2
-    neg = F.pad(-x, (r, r, r, r), mode="replicate") if r else -x
-    if offset:
-        neg = neg[:, :, offset:, offset:]
+    # The grid starts (stride − 1) // 2 pixels in: pad that much less at the top and left (a full-frame
+    # slice would cost a copy), or cut it off when it exceeds the padding.
+    lead = r - (stride - 1) // 2
+    neg = -x if lead >= 0 else -x[:, :, -lead:, -lead:]
+    lead = max(lead, 0)
+    if r or lead:
+        neg = F.pad(neg, (lead, r, lead, r), mode="replicate")
     if size <= 5:
         return -F.max_pool2d(neg, kernel_size=size, stride=stride)
     neg = F.max_pool2d(neg, kernel_size=(1, size), stride=(1, stride))
@@ -197,18 +200,20 @@ def atmospheric_light(
         (P, 3).
     """
     dark_flat = dark.detach().reshape(-1)
-    bright_flat = bright.reshape(-1)
     pixels = image.reshape(3, -1)
+    # Region membership as an offset above every dark-channel value: bright pixels score at least
+    # `offset` in score_bright, dark-region pixels at least 0 in score_dark, the other region below.
+    offset = dark_flat.amax(dim=0, keepdim=True) + 1.0
+    marked = bright.reshape(-1) * offset
+    score_bright, score_dark = dark_flat + marked, dark_flat - marked
 
-    def brightest_dark_pixel(region: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        # Outside the region the score is −1, below every dark-channel value in [0, 1].
-        score = dark_flat * region + (region - 1.0)
+    def brightest_dark_pixel(score: torch.Tensor, floor: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         index = score.argmax(dim=0, keepdim=True)
-        present = (score.index_select(0, index) >= 0.0).to(image.dtype)
+        present = (score.index_select(0, index) >= floor).to(image.dtype)
         return pixels.index_select(1, index).reshape(3), present
 
-    pixel_bright, has_bright = brightest_dark_pixel(bright_flat)
-    pixel_dark, has_dark = brightest_dark_pixel(1.0 - bright_flat)
+    pixel_bright, has_bright = brightest_dark_pixel(score_bright, offset)
+    pixel_dark, has_dark = brightest_dark_pixel(score_dark, torch.zeros_like(offset))
     h1 = has_bright * pixel_bright + (1.0 - has_bright) * pixel_dark
     h2 = has_dark * pixel_dark + (1.0 - has_dark) * pixel_bright
     w_d = w_d.reshape(-1, 1)
