@@ -199,18 +199,22 @@ def atmospheric_light(
     Returns:
         (P, 3).
     """
-    dark_flat = dark.detach().reshape(-1)
-    pixels = image.reshape(3, -1)
+    dark = dark.detach()
+    width = dark.shape[3]
     # Region membership as an offset above every dark-channel value: bright pixels score at least
     # `offset` in score_bright, dark-region pixels at least 0 in score_dark, the other region below.
-    offset = dark_flat.amax(dim=0, keepdim=True) + 1.0
-    marked = bright.reshape(-1) * offset
-    score_bright, score_dark = dark_flat + marked, dark_flat - marked
+    offset = dark.amax(dim=(0, 1, 2, 3)).reshape(1) + 1.0
+    marked = bright * offset
+    # The scores are flattened, not the image or the dark channel: onnxruntime copies a reshaped
+    # tensor that has other consumers.
+    score_bright, score_dark = (dark + marked).reshape(-1), (dark - marked).reshape(-1)
 
     def brightest_dark_pixel(score: torch.Tensor, floor: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         index = score.argmax(dim=0, keepdim=True)
         present = (score.index_select(0, index) >= floor).to(image.dtype)
-        return pixels.index_select(1, index).reshape(3), present
+        row = torch.div(index, width, rounding_mode="floor")
+        pixel = image.index_select(2, row).index_select(3, index - row * width)
+        return pixel.reshape(3), present
 
     pixel_bright, has_bright = brightest_dark_pixel(score_bright, offset)
     pixel_dark, has_dark = brightest_dark_pixel(score_dark, torch.zeros_like(offset))
