@@ -61,13 +61,12 @@ def parse_size(text: str) -> tuple[int, int]:
     return width, height
 
 
-def bench_frame(width: int, height: int, k: float = 0.03) -> np.ndarray:
-    """A foggy road frame from the synthetic drive generator, (H, W, 3) uint8 RGB."""
+def bench_camera(width: int, height: int):
+    """The default camera scaled to a frame of width × height."""
     from fogsight.runtime.camera import DEFAULT_CAMERA
-    from fogsight.runtime.synth import SynthDrive
 
     scale = width / DEFAULT_CAMERA.width
-    camera = dataclasses.replace(
+    return dataclasses.replace(
         DEFAULT_CAMERA,
         width=width,
         height=height,
@@ -75,7 +74,13 @@ def bench_frame(width: int, height: int, k: float = 0.03) -> np.ndarray:
         cx=width / 2,
         cy=height / 2,
     )
-    return SynthDrive(camera, k=float(k), frames=1, vehicle_m=40.0).render(0)[0]
+
+
+def bench_frame(width: int, height: int, k: float = 0.03) -> np.ndarray:
+    """A foggy road frame from the synthetic drive generator, (H, W, 3) uint8 RGB."""
+    from fogsight.runtime.synth import SynthDrive
+
+    return SynthDrive(bench_camera(width, height), k=float(k), frames=1, vehicle_m=40.0).render(0)[0]
 
 
 def bench_dehaze(args: argparse.Namespace) -> int:

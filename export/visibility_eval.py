@@ -289,21 +289,8 @@ def cli_eval_visibility(args: argparse.Namespace) -> int:
     return 0
 
 
-def bench_camera(width: int, height: int) -> Camera:
-    """The default camera scaled to a frame of width × height (as `bench_frame` renders it)."""
-    scale = width / DEFAULT_CAMERA.width
-    return dataclasses.replace(
-        DEFAULT_CAMERA,
-        width=width,
-        height=height,
-        focal_px=DEFAULT_CAMERA.focal_px * scale,
-        cx=width / 2,
-        cy=height / 2,
-    )
-
-
 def cli_bench_visibility(args: argparse.Namespace) -> int:
-    from .bench import machine_line, median_ms, parse_size, versions_line
+    from .bench import bench_camera, machine_line, median_ms, parse_size, versions_line
 
     if args.runs < 1:
         raise FogsightError("--runs must be at least 1")

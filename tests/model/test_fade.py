@@ -13,7 +13,8 @@ pyfade = pytest.importorskip("pyfade")
 
 from fogsight.model import fade  # noqa: E402
 
-HAZY_DIR = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "hazy"
+from ..conftest import HAZY_DIR, read_rgb  # noqa: E402
+
 # Varied real photographs: FADE's own samples, Fattal's set (a subfolder), real fog from RTTS (with many
 # patches dropped), synthetic haze on NYU indoor scenes, lossless BMP/PNG classics.
 REAL_IMAGES = (
@@ -80,17 +81,6 @@ def _uint8(image: np.ndarray) -> np.ndarray:
     return np.clip(np.floor(image * 255.0 + 0.5), 0, 255).astype(np.uint8)
 
 
-def _read(path: Path) -> np.ndarray:
-    import cv2
-
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    assert bgr is not None, path
-    scale = MAX_SIDE / max(bgr.shape[:2])
-    if scale < 1:
-        bgr = cv2.resize(bgr, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-
-
 def _generated() -> dict[str, np.ndarray]:
     flat = _uint8(_smooth(96, 128, seed=2))
     flat[:48, :64] = 200  # a constant area: its MSCN residues are all negative, the patches are dropped
@@ -123,7 +113,7 @@ def test_real_images_match_pyfade(params):
         paths = found[:: max(len(found) // 10, 1)][:10]
     assert len(paths) >= 8, f"fewer than 8 images in {HAZY_DIR}"
     for path in paths:
-        _assert_matches_pyfade(_read(path), params, path.name)
+        _assert_matches_pyfade(read_rgb(path, MAX_SIDE), params, path.name)
 
 
 @pytest.mark.parametrize("name", sorted(GENERATED))
