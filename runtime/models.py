@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import importlib
+import importlib.resources
 import os
 import sys
 from pathlib import Path
@@ -26,9 +29,28 @@ def cache_dir() -> Path:
     return Path(base) / "fogsight"
 
 
+@functools.lru_cache(maxsize=1)
+def source_fingerprint() -> str:
+    """A short hash of the code that builds the graphs (fogsight.model and fogsight.export), so a cached
+    model is re-exported when that code changes, not only when the version does."""
+    digest = hashlib.sha256()
+    for package in ("fogsight.model", "fogsight.export"):
+        try:
+            files = sorted(
+                (f for f in importlib.resources.files(package).iterdir() if f.name.endswith(".py")),
+                key=lambda f: f.name,
+            )
+        except ModuleNotFoundError:
+            continue
+        for file in files:
+            digest.update(file.name.encode())
+            digest.update(file.read_bytes())
+    return digest.hexdigest()[:12]
+
+
 def default_model_path(graph: str) -> Path:
-    """The cached model of this fogsight version (a version change re-exports)."""
-    return cache_dir() / "models" / f"{graph}-{__version__}.onnx"
+    """The cached model of this fogsight version and graph code."""
+    return cache_dir() / "models" / f"{graph}-{__version__}-{source_fingerprint()}.onnx"
 
 
 def resolve_model(graph: str, explicit: str | Path | None) -> Path:
