@@ -68,32 +68,27 @@ def test_metadata_states_version_opset_params_and_layout(dehaze_model):
     assert meta["min_side"] == Dehaze().min_side()
 
 
+def _assert_all_agree(dehazer: Dehazer, torch_graph, frame: np.ndarray, where: str) -> None:
+    """onnxruntime against torch and against the numpy/OpenCV reference, every output."""
+    params = dehazer.params
+    ort_out = list(dehazer(frame))
+    _assert_close(ort_out, _torch_outputs(torch_graph, frame, params), f"torch {where} {params}")
+    ref = reference_dehaze(frame, params.W_d, params.omega, params.t0)
+    ref_out = [ref[k] for k in ("restored", "transmission", "atmospheric_light", "dark_channel")]
+    _assert_close(ort_out, ref_out, f"reference {where} {params}")
+
+
 @pytest.mark.parametrize("size", SIZES, ids=lambda s: f"{s[0]}x{s[1]}")
 def test_generated_scenes_torch_reference_and_ort_agree(dehaze_model, torch_graph, size):
     frame = hazy_scene(*size, seed=size[0])
     for params in PARAMS:
-        ort_out = list(Dehazer(dehaze_model, threads=1, params=params)(frame))
-        _assert_close(ort_out, _torch_outputs(torch_graph, frame, params), f"torch {size} {params}")
-        ref = reference_dehaze(frame, params.W_d, params.omega, params.t0)
-        _assert_close(
-            ort_out,
-            [ref[k] for k in ("restored", "transmission", "atmospheric_light", "dark_channel")],
-            f"reference {size} {params}",
-        )
+        _assert_all_agree(Dehazer(dehaze_model, threads=1, params=params), torch_graph, frame, str(size))
 
 
 def test_real_images_torch_reference_and_ort_agree(dehaze_model, torch_graph, real_hazy_images):
     dehazer = Dehazer(dehaze_model, threads=1)
-    params = dehazer.params
     for name, frame in real_hazy_images:
-        ort_out = list(dehazer(frame))
-        _assert_close(ort_out, _torch_outputs(torch_graph, frame, params), f"torch {name}")
-        ref = reference_dehaze(frame, params.W_d, params.omega, params.t0)
-        _assert_close(
-            ort_out,
-            [ref[k] for k in ("restored", "transmission", "atmospheric_light", "dark_channel")],
-            f"reference {name}",
-        )
+        _assert_all_agree(dehazer, torch_graph, frame, name)
 
 
 def test_export_bakes_params_as_defaults(tmp_path):
