@@ -211,10 +211,10 @@ def atmospheric_light(
 
     def brightest_dark_pixel(score: torch.Tensor, floor: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         index = score.argmax(dim=0, keepdim=True)
-        present = (score.index_select(0, index) >= floor).to(image.dtype)
+        present = (score.index_select(0, index) >= floor).to(w_d.dtype)
         row = torch.div(index, width, rounding_mode="floor")
         pixel = image.index_select(2, row).index_select(3, index - row * width)
-        return pixel.reshape(3), present
+        return pixel.reshape(3).to(w_d.dtype), present
 
     pixel_bright, has_bright = brightest_dark_pixel(score_bright, offset)
     pixel_dark, has_dark = brightest_dark_pixel(score_dark, torch.zeros_like(offset))
@@ -347,10 +347,15 @@ def recover_frame(levels: torch.Tensor, transmission: torch.Tensor, light: torch
     Returns:
         (H, W, 3) uint8 RGB.
     """
-    light = light.reshape(1, 3, 1, 1)
     inverse = 1.0 / torch.maximum(transmission, t0.clamp_min(T0_FLOOR).reshape(1, 1, 1, 1))
-    restored = ((levels - light) * inverse + (light + 0.5)).clamp(0.5, 255.5)
-    return restored.to(torch.uint8).squeeze(0).movedim(0, -1)
+    # Plane by plane, then interleaved once: onnxruntime's broadcasting of a plane over three
+    # channels costs more than three plane-sized operations.
+    channels = []
+    for c in range(3):
+        a = light[:, c].reshape(1, 1, 1, 1)
+        plane = ((levels[:, c : c + 1] - a) * inverse + (a + 0.5)).clamp(0.5, 255.5)
+        channels.append(plane.to(torch.uint8).reshape(levels.shape[2], levels.shape[3]))
+    return torch.stack(channels, dim=-1)
 
 
 def transmission_and_light(
@@ -382,7 +387,7 @@ def transmission_and_light(
         transmission (P, 1, H, W) in [0, 1] and atmospheric light (P, 3) in the units of `image`.
     """
     threshold = otsu_threshold(levels_from_luma(luma[:, :, ::2, ::2]))
-    bright = (luma >= 1000.0 * threshold.reshape(-1, 1, 1, 1) + 500.0).to(image.dtype)
+    bright = (luma >= 1000.0 * threshold.reshape(-1, 1, 1, 1) + 500.0).to(dark.dtype)
     light = atmospheric_light(image, dark, bright, w_d)
     raw = raw_transmission(image, light, omega, patch, stride=subsample, full_scale=full_scale)
     return guided_filter(guide, raw, radius, eps, subsample).clamp(0.0, 1.0), light
@@ -445,9 +450,10 @@ def dehaze_frame(
         restored (H, W, 3) uint8, transmission (1, 1, H, W), atmospheric light (1, 3),
         dark channel (1, 1, H, W).
     """
-    # Everything in levels 0..255: the transmission is a ratio, so only the outputs are rescaled.
-    planes = frame.permute(2, 0, 1).unsqueeze(0).to(torch.float32)
-    dark_levels = min_filter(channel_min(planes), patch)
+    # Everything in levels 0..255: the transmission is a ratio, so only the outputs are rescaled. The
+    # planes stay uint8 (a quarter of the memory traffic) and each op promotes what it reads.
+    planes = frame.permute(2, 0, 1).unsqueeze(0)
+    dark_levels = min_filter(channel_min(planes).to(torch.float32), patch)
     luma = luma_permille(planes)
     transmission, light = transmission_and_light(
         planes, dark_levels, luma, luma * (1.0 / 255000.0), w_d, omega, patch, radius, eps, subsample, 255.0
