@@ -10,14 +10,22 @@ import argparse
 import importlib
 import sys
 
-from .errors import FogsightError
+from .errors import FogsightError, host_extra_missing
 from .version import __version__
+
+# What the host extra brings; a device install lacks them.
+HOST_PACKAGES = {"torch", "kornia", "onnx", "onnxscript", "scipy", "pyfade", "matplotlib"}
 
 
 def _handler(target: str):
     def run(args: argparse.Namespace) -> int:
         module_name, function_name = target.split(":")
-        return getattr(importlib.import_module(module_name), function_name)(args)
+        try:
+            return getattr(importlib.import_module(module_name), function_name)(args)
+        except ModuleNotFoundError as error:
+            if (error.name or "").split(".")[0] in HOST_PACKAGES:
+                raise host_extra_missing(f"fogsight {args.command}") from None
+            raise
 
     return run
 

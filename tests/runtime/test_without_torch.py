@@ -19,7 +19,7 @@ BLOCK_HOST_PACKAGES = textwrap.dedent(
 
         def find_spec(self, name, path=None, target=None):
             if name.split(".")[0] in self.blocked:
-                raise ImportError(f"{name} is not installed on the device")
+                raise ModuleNotFoundError(f"No module named {name!r}", name=name)
             return None
 
     sys.meta_path.insert(0, BlockHost())
@@ -82,3 +82,16 @@ def test_missing_model_on_the_device_says_which_command_makes_it(tmp_path):
     )
     assert result.returncode == 2
     assert "fogsight export dehaze --out" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_host_commands_on_the_device_say_they_need_the_host_extra(tmp_path):
+    result = _run_device_python(
+        f"""
+        import sys
+        from fogsight.runtime.cli import main
+        sys.exit(main(["export", "dehaze", "--out", {str(tmp_path / "x.onnx")!r}]))
+        """,
+        tmp_path,
+    )
+    assert result.returncode == 2
+    assert "needs the host extra" in result.stderr and "Traceback" not in result.stderr
