@@ -183,7 +183,7 @@ def bench_tune(args: argparse.Namespace) -> int:
     scaled to the full search: it takes minutes)."""
     import pyfade
 
-    from fogsight.model.dehaze import frame_to_image
+    from fogsight.model.dehaze import frame_to_image, image_to_frame
     from fogsight.model.fade import FadeDensity
     from fogsight.model.modules import Dehaze
     from fogsight.model.pso import particle_swarm
@@ -200,7 +200,7 @@ def bench_tune(args: argparse.Namespace) -> int:
         values = []
         for row in rows.to(torch.float32):
             restored = dehaze(image, row[0:1], row[1:2], row[2:3]).restored[0]
-            frame = (restored.permute(1, 2, 0) * 255.0 + 0.5).to(torch.uint8).numpy()
+            frame = image_to_frame(restored).numpy()
             values.append(float(pyfade.fade(frame)))
         return torch.tensor(values)
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any
 
 import onnxruntime as ort
 
@@ -36,8 +35,3 @@ def first_line(error: BaseException) -> str:
     """An exception's message cut to one line, for a record or an error message."""
     text = str(error).strip()
     return (text.splitlines()[0] if text else type(error).__name__)[:300]
-
-
-def describe(session: ort.InferenceSession) -> dict[str, Any]:
-    """What a session runs on, for logs and benchmarks."""
-    return {"providers": session.get_providers(), "onnxruntime": ort.__version__}
