@@ -117,6 +117,38 @@ def _add_synth(sub) -> None:
     p.set_defaults(func=_handler("fogsight.runtime.synth:cli_synth"))
 
 
+def _add_run(sub) -> None:
+    p = sub.add_parser(
+        "run", help="the app loop: frames in, one JSON Lines record per frame, speed advisories out"
+    )
+    p.add_argument(
+        "source",
+        metavar="SOURCE",
+        help="a video file, an image folder, a camera index, or synth[:k=0,k_end=0.15,frames=250,...]",
+    )
+    p.add_argument("--camera", default=None, help="camera.toml (default: the folder's; synth: built in)")
+    p.add_argument("--jsonl", default=None, help="write one JSON record per frame here")
+    p.add_argument("--video", default=None, help="write the annotated video here (MP4)")
+    p.add_argument("--dehaze", action="store_true", help="also restore each frame (shown beside the view)")
+    p.add_argument("--params", default=None, help="params.json with W_d, omega, t0 for --dehaze")
+    p.add_argument("--threads", type=int, default=2, help="onnxruntime threads per session (default 2)")
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="camera clock at the source's fps; drop the frames not kept up with",
+    )
+    p.add_argument("--fps", type=float, default=None, help="frame rate of an image folder (default 25)")
+    p.add_argument("--max-frames", type=int, default=None, help="stop after this many frames read")
+    p.add_argument(
+        "--fade-every", type=int, default=25, help="FADE of the dehazed view every N frames, 0 never (25)"
+    )
+    p.add_argument("--friction", default="wet", help="wet (0.35), dry (0.7) or a coefficient (default wet)")
+    p.add_argument("--model", default=None, help="visibility ONNX model (default: the model cache)")
+    p.add_argument("--dehaze-model", default=None, help="dehaze ONNX model (default: the model cache)")
+    p.add_argument("--fade-model", default=None, help="FADE ONNX model (default: the model cache)")
+    p.set_defaults(func=_handler("fogsight.mobile_stub.app:cli_run"))
+
+
 def _add_fade(sub) -> None:
     p = sub.add_parser("fade", help="FADE fog density of images (onnxruntime, no torch)")
     p.add_argument("inputs", nargs="+", metavar="IMAGE", help="image files")
@@ -187,7 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"fogsight {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_export, _add_dehaze, _add_fade, _add_tune, _add_eval, _add_synth, _add_bench):
+    for add in (_add_run, _add_export, _add_dehaze, _add_fade, _add_tune, _add_eval, _add_synth, _add_bench):
         add(sub)
     return parser
 

@@ -16,10 +16,13 @@ _JPEG_START, _JPEG_END = b"\xff\xd8", b"\xff\xd9"
 _PNG_SIGNATURE, _PNG_END = b"\x89PNG\r\n\x1a\n", b"IEND"
 
 
-def to_rgb8(image: np.ndarray, source: str = "image") -> np.ndarray:
-    """Any decoded image (grey, grey+alpha, BGR, BGRA; 8 or 16 bit; float in [0, 1]) → (H, W, 3) uint8 RGB.
+def to_rgb8(image: np.ndarray, source: str = "image", order: str = "bgr") -> np.ndarray:
+    """Any decoded image (grey, grey+alpha, colour, colour+alpha; 8 or 16 bit; float in [0, 1]) →
+    (H, W, 3) uint8 RGB.
 
-    16-bit levels are scaled by 255/65535 and rounded; alpha is dropped (frames have no transparency).
+    order: the channel order of a colour image, "bgr" as OpenCV decodes it or "rgb" as numpy callers
+    hold it. 16-bit levels are scaled by 255/65535 and rounded; alpha is dropped (frames have no
+    transparency).
     """
     if image.ndim not in (2, 3) or image.size == 0:
         raise FogsightError(f"{source}: empty image (shape {image.shape})")
@@ -35,14 +38,15 @@ def to_rgb8(image: np.ndarray, source: str = "image") -> np.ndarray:
     if channels == 2:  # grey + alpha
         return np.ascontiguousarray(np.repeat(image[:, :, :1], 3, axis=2))
     if channels == 3:
-        return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+        return np.ascontiguousarray(image) if order == "rgb" else cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
     if channels == 4:
-        return cv2.cvtColor(image, cv2.COLOR_BGRA2RGB)
+        return cv2.cvtColor(image, cv2.COLOR_RGBA2RGB if order == "rgb" else cv2.COLOR_BGRA2RGB)
     raise FogsightError(f"{source}: unsupported number of channels {channels}")
 
 
-def read_image(path: str | Path) -> np.ndarray:
-    """Read an image file as (H, W, 3) uint8 RGB; FogsightError in one line when it cannot be had."""
+def decode_image(path: str | Path) -> np.ndarray:
+    """Decode an image file as it is stored (OpenCV's BGR order, any depth and channel count);
+    FogsightError in one line when it cannot be had."""
     path = Path(path)
     if not path.exists():
         raise FogsightError(f"{path}: no such file")
@@ -62,7 +66,19 @@ def read_image(path: str | Path) -> np.ndarray:
     image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise FogsightError(f"{path}: not a readable image (corrupt or unsupported format)")
-    return to_rgb8(image, str(path))
+    return image
+
+
+def read_image(path: str | Path) -> np.ndarray:
+    """Read an image file as (H, W, 3) uint8 RGB; FogsightError in one line when it cannot be had."""
+    return to_rgb8(decode_image(path), str(path))
+
+
+def bgr_to_rgb_order(image: np.ndarray) -> np.ndarray:
+    """Swap a decoded colour image's channels from B, G, R(, A) to R, G, B(, A); depth unchanged."""
+    if image.ndim == 3 and image.shape[2] in (3, 4):
+        return np.ascontiguousarray(image[..., [2, 1, 0, 3][: image.shape[2]]])
+    return image
 
 
 def write_image(path: str | Path, rgb: np.ndarray) -> None:

@@ -92,3 +92,49 @@ class InflectionFilter:
 
 def _finite(value: float | None) -> bool:
     return value is not None and math.isfinite(value)
+
+
+class AdvisoryHold:
+    """The advisory shown to the driver: a lower speed applies at once, a higher one only after it has
+    held for ``hold_s`` seconds, so the class and speed do not flicker from frame to frame.
+
+    Advisories are ranked by their speed (no limit ranks above any limit), then by the fog class
+    (denser ranks lower). The shown one is replaced at once by a lower-ranked one; it rises to the
+    lowest-ranked advisory of the last ``hold_s`` seconds only once its own frame has left that window,
+    and only when the speed rises by more than ``margin`` (a fraction) or the class changes — so noise
+    of a few per cent in the visibility does not move the speed up and down. Time is the frames' time,
+    so dropped frames do not stretch the hold.
+    """
+
+    def __init__(self, hold_s: float = 3.0, margin: float = 0.05):
+        if not (math.isfinite(hold_s) and hold_s >= 0) or not (math.isfinite(margin) and margin >= 0):
+            raise ValueError(f"hold_s and margin must be >= 0, got {hold_s}, {margin}")
+        self.hold_s = float(hold_s)
+        self.margin = float(margin)
+        self._recent: deque = deque()  # (t_s, rank, advisory)
+        self._shown = None  # (t_s, rank, advisory)
+
+    @staticmethod
+    def rank(advisory) -> tuple[float, int]:
+        speed = math.inf if advisory.speed_ms is None else advisory.speed_ms
+        return speed, -_DENSITY.index(advisory.category.value)
+
+    def update(self, t_s: float, advisory):
+        """Feed the frame's advisory (at time t_s, s); returns the advisory to show."""
+        entry = (float(t_s), self.rank(advisory), advisory)
+        self._recent.append(entry)
+        while self._recent[0][0] < entry[0] - self.hold_s:
+            self._recent.popleft()
+        lowest = min(self._recent, key=lambda e: (e[1], -e[0]))  # the newest of the lowest rank
+        shown = self._shown
+        if shown is None or lowest[1] < shown[1]:
+            self._shown = lowest
+        elif shown[0] < entry[0] - self.hold_s and lowest[1] > shown[1]:
+            rises = lowest[1][0] > shown[1][0] * (1.0 + self.margin)
+            if rises or lowest[2].category != shown[2].category:
+                self._shown = lowest
+        return self._shown[2]
+
+
+# Fog classes from clear to densest (FogCategory values), for ranking advisories.
+_DENSITY = ("none", "low", "moderate", "dense", "very_dense")

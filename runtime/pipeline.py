@@ -1,0 +1,241 @@
+"""The per-frame work of the app: a frame in, one typed record out (and the views for the screen).
+
+`FogPipeline.process` conforms the frame to the camera, runs the visibility graph, integrates it over
+time (`VisibilityTracker`), holds the advisory against flicker (`AdvisoryHold`), and with a dehazing
+model also restores the frame (and measures the restored view's FADE fog density every few frames).
+Every frame gives exactly one `FrameRecord`, whatever happened to it:
+
+* ``ok``: the frame gave its own estimate (a road band and an inflection point, fog or not);
+* ``no_estimate``: it did not (``reason`` says which step found nothing); the tracked values hold;
+* ``bad_frame``: it could not be used (``reason``); nothing is updated, the held advisory repeats.
+
+Records are in SI units (m, m/s, 1/m, s); ``speed_kmh`` is there for display only. numpy and
+onnxruntime only: this runs on the device install.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .advisory import Advisory, advise
+from .camera import Camera
+from .dehaze import Dehazer
+from .errors import FogsightError
+from .fade import FogDensity
+from .frames import BadFrame, conform_frame
+from .params import DehazeParams
+from .session import first_line
+from .temporal import AdvisoryHold
+from .visibility import (
+    FrameVisibility,
+    TrackedVisibility,
+    VisibilityEstimator,
+    VisibilityTracker,
+    frame_visibility,
+)
+
+STATUSES = ("ok", "no_estimate", "bad_frame")
+
+
+@dataclass
+class FrameRecord:
+    """One frame's record: a JSON Lines object. ``None`` is JSON null (no value, never NaN)."""
+
+    frame: int  # index in the source
+    t: float  # time in the source, s
+    status: str  # ok | no_estimate | bad_frame
+    reason: str | None  # why, when the status is not ok
+    fog: bool  # the tracked estimate sees fog (an inflection point below the horizon)
+    category: str  # fog class shown: none | low | moderate | dense | very_dense
+    visibility_m: float | None  # shown visibility distance; None when not resolvable or clear
+    visibility_at_least_m: float | None  # the lower bound when the visibility is beyond what is resolved
+    speed_ms: float | None  # maximum safe speed shown; None without a fog speed limit
+    speed_kmh: float | None  # the same in km/h, for display
+    braking_distance_m: float | None
+    horizon_row: float | None  # tracked v_h, px
+    inflection_row: float | None  # tracked v_i, px
+    k: float | None  # extinction coefficient from the tracked rows, 1/m
+    consensus: float | None  # consensus score of the vanishing point the horizon comes from
+    fade: float | None  # FADE fog density of the dehazed view (with dehazing, on measured frames)
+    latency_ms: float  # from the frame's arrival to this record
+    dropped: int  # frames the app skipped before this one (real-time mode)
+    note: str | None = None  # what was done to the frame (resized, converted) or what it lacked
+
+    def to_dict(self) -> dict:
+        return {key: _json_number(value) for key, value in asdict(self).items()}
+
+
+@dataclass
+class FrameResult:
+    """A record with what the screen draws: the conformed frame and the estimate behind it."""
+
+    record: FrameRecord
+    frame: np.ndarray | None  # (H, W, 3) uint8 RGB in the camera's size; None for a bad frame
+    tracked: TrackedVisibility | None
+    advisory: Advisory  # the advisory shown
+    dehazed: np.ndarray | None = None  # (H, W, 3) uint8 RGB with dehazing
+
+
+class FogPipeline:
+    """The graphs, the temporal filters and the advisory hold of one drive.
+
+    Args:
+        camera: the camera of the frames (frames of another size are resized to it).
+        visibility_model: the exported visibility graph.
+        threads: onnxruntime intra-op threads per session (2 by default, a phone's efficiency cores).
+        dehaze_model: with it each frame is also restored; fade_model then measures the restored view's
+            fog density every ``fade_every`` processed frames (FADE costs several dehazings).
+        params: dehazing parameters (W_d, ω, t0) instead of the model's stamped defaults.
+        fps: the source's frame rate: the temporal windows are set in seconds through it.
+        hold_s: how long a higher speed must hold before it is shown.
+        friction: "wet", "dry" or a coefficient.
+    """
+
+    def __init__(
+        self,
+        camera: Camera,
+        visibility_model: str | Path,
+        *,
+        threads: int = 2,
+        dehaze_model: str | Path | None = None,
+        fade_model: str | Path | None = None,
+        params: DehazeParams | None = None,
+        fade_every: int = 25,
+        fps: float = 25.0,
+        hold_s: float = 3.0,
+        friction: float | str = "wet",
+    ):
+        if fade_every < 1:
+            raise FogsightError(f"fade_every must be at least 1 frame (got {fade_every})")
+        self.camera = camera
+        self.threads = threads
+        self.estimator = VisibilityEstimator(visibility_model, camera, threads)
+        self.tracker = VisibilityTracker(
+            self.estimator,
+            camera,
+            horizon_window=max(1, round(3.0 * fps)),
+            inflection_window=max(3, round(0.6 * fps)),
+            max_hold=max(1, round(5.0 * fps)),
+            friction=friction,
+        )
+        self.hold = AdvisoryHold(hold_s)
+        self.dehazer = Dehazer(dehaze_model, threads, params) if dehaze_model is not None else None
+        self.fog_density = FogDensity(fade_model, threads) if fade_model is not None else None
+        self.fade_every = int(fade_every)
+        self._dehazed_frames = 0
+        self._last: TrackedVisibility | None = None
+        # Before the first usable frame nothing is known: no class, no limit (the records say why).
+        self._shown: Advisory = advise(None, friction=friction)
+
+    @property
+    def providers(self) -> list[str]:
+        """The onnxruntime execution providers in use, per session."""
+        sessions = [self.estimator.session]
+        sessions += [s.session for s in (self.dehazer, self.fog_density) if s is not None]
+        return sorted({p for s in sessions for p in s.get_providers()})
+
+    def warm_up(self, runs: int = 2) -> None:
+        """Run each graph on a blank frame (first runs allocate); the filters are not touched."""
+        blank = np.full((self.camera.height, self.camera.width, 3), 128, np.uint8)
+        for _ in range(runs):
+            self.estimator.run(blank)
+            if self.dehazer is not None:
+                self.dehazer(blank)
+        if self.fog_density is not None:
+            self.fog_density(blank)
+
+    def process(
+        self,
+        index: int,
+        t_s: float,
+        image: np.ndarray | None,
+        error: str | None = None,
+        dropped: int = 0,
+        arrived: float | None = None,
+    ) -> FrameResult:
+        """One frame → its result. ``error`` is the source's reason when it has no image;
+        ``arrived`` the perf_counter time the frame came in (default: now)."""
+        arrived = time.perf_counter() if arrived is None else arrived
+        try:
+            if error is not None:
+                raise BadFrame(error)
+            frame, note = conform_frame(image, self.camera)
+            outputs = self.estimator.run(frame)
+        except BadFrame as bad:
+            return self._bad(index, t_s, str(bad), dropped, arrived)
+        except FogsightError as failed:  # the graph refused the frame
+            return self._bad(index, t_s, str(failed), dropped, arrived)
+        except Exception as failed:  # onnxruntime failing on one frame must not end the drive
+            reason = f"the visibility graph failed: {first_line(failed)}"
+            return self._bad(index, t_s, reason, dropped, arrived)
+        estimate = frame_visibility(outputs, self.estimator.min_vp_lines)
+        tracked = self.tracker.integrate(estimate)
+        self._last = tracked
+        self._shown = self.hold.update(t_s, tracked.advisory)
+        dehazed, fade = self._dehaze(frame)
+        status, reason = _status(estimate, self.camera.height)
+        record = self._record(index, t_s, status, reason, tracked, fade, dropped, arrived, note)
+        return FrameResult(record, frame, tracked, self._shown, dehazed)
+
+    def _dehaze(self, frame: np.ndarray) -> tuple[np.ndarray | None, float | None]:
+        if self.dehazer is None:
+            return None, None
+        restored = self.dehazer(frame).restored
+        fade = None
+        if self.fog_density is not None and self._dehazed_frames % self.fade_every == 0:
+            fade = self.fog_density(restored)
+        self._dehazed_frames += 1
+        return restored, fade
+
+    def _bad(self, index, t_s, reason, dropped, arrived) -> FrameResult:
+        record = self._record(index, t_s, "bad_frame", reason, self._last, None, dropped, arrived, None)
+        return FrameResult(record, None, self._last, self._shown, None)
+
+    def _record(self, index, t_s, status, reason, tracked, fade, dropped, arrived, note) -> FrameRecord:
+        shown = self._shown
+        return FrameRecord(
+            frame=int(index),
+            t=round(float(t_s), 6),
+            status=status,
+            reason=reason,
+            fog=bool(tracked.fog) if tracked is not None else False,
+            category=shown.category.value,
+            visibility_m=shown.visibility_m,
+            visibility_at_least_m=shown.visibility_at_least_m,
+            speed_ms=shown.speed_ms,
+            speed_kmh=shown.speed_kmh,
+            braking_distance_m=shown.braking_distance_m,
+            horizon_row=tracked.horizon_row if tracked is not None else None,
+            inflection_row=tracked.inflection_row if tracked is not None else None,
+            k=tracked.k_per_m if tracked is not None else None,
+            consensus=tracked.horizon_consensus if tracked is not None else None,
+            fade=fade,
+            latency_ms=round((time.perf_counter() - arrived) * 1e3, 3),
+            dropped=int(dropped),
+            note=note,
+        )
+
+
+def _status(estimate: FrameVisibility, height: int) -> tuple[str, str | None]:
+    if estimate.valid:
+        return "ok", None
+    if estimate.band_top >= height - 1:
+        return "no_estimate", "no road band crosses the region grown from the road"
+    return "no_estimate", "no inflection point in the road band's profile"
+
+
+def _json_number(value):
+    """Floats as JSON allows them: finite, rounded to what the measurement resolves; else null."""
+    if isinstance(value, float | np.floating):
+        value = float(value)
+        return round(value, 4) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
