@@ -13,9 +13,11 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[host,dev]'
 	touch $@
 
+# A synthetic drive whose fog thickens from none to very dense (k 0 -> 0.15), through the app loop.
 demo: $(STAMP)
-	$(BIN)/fogsight synth out/demo/drive --k 0.03 --frames 25 --vehicle 40
-	$(BIN)/fogsight dehaze out/demo/drive/frame_*.png --out out/demo/dehazed --maps
+	mkdir -p out/demo
+	$(BIN)/fogsight run synth:k=0,k_end=0.15,frames=250,vehicle=40 --dehaze \
+		--jsonl out/demo/out.jsonl --video out/demo/out.mp4
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
@@ -26,6 +28,7 @@ test: lint
 
 bench: $(STAMP)
 	$(BIN)/fogsight bench dehaze
+	$(BIN)/fogsight bench loop
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

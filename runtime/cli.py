@@ -98,6 +98,24 @@ def _add_bench_visibility(what) -> None:
     v.add_argument("--sizes", default="512x383,640x480", help="WxH,... (default 512x383,640x480)")
     v.add_argument("--model", default=None, help="visibility ONNX model (default: a fresh export)")
     v.set_defaults(func=_handler("fogsight.export.visibility_eval:cli_bench_visibility"))
+    loop = what.add_parser("loop", help="the whole app loop: fps and latency, 1 and 2 threads, ± dehazing")
+    loop.add_argument("--frames", type=int, default=200, help="frames per run (default 200)")
+    loop.add_argument("--repeats", type=int, default=3, help="runs per setting; the median (default 3)")
+    loop.add_argument("--threads", default="1,2", help="onnxruntime threads per session (default 1,2)")
+    loop.add_argument("--size", default="640x480", help="WxH (default 640x480)")
+    loop.add_argument("--distinct", type=int, default=50, help="distinct frames rendered (default 50)")
+    loop.set_defaults(func=_handler("fogsight.mobile_stub.bench:cli_bench_loop"))
+    soak = what.add_parser("soak", help="frames through the app loop; the growth of resident memory")
+    soak.add_argument("--frames", type=int, default=10000, help="frames (default 10000)")
+    soak.add_argument("--warmup", type=int, default=500, help="frames before the first sample (500)")
+    soak.add_argument("--every", type=int, default=1000, help="frames between samples (default 1000)")
+    soak.add_argument("--size", default="640x480", help="WxH (default 640x480)")
+    soak.add_argument("--distinct", type=int, default=50, help="distinct frames rendered (default 50)")
+    soak.add_argument("--dehaze", action="store_true", help="with dehazing (and FADE every 25 frames)")
+    soak.add_argument(
+        "--threads", dest="threads_per_session", type=int, default=1, help="onnxruntime threads (1)"
+    )
+    soak.set_defaults(func=_handler("fogsight.mobile_stub.bench:cli_bench_soak"))
 
 
 def _add_synth(sub) -> None:
