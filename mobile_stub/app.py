@@ -123,6 +123,8 @@ class PhoneApp:
                     source.notes.append(f"{source.name}: reading stopped: {first_line(camera.error)}")
             else:
                 source.close()
+                # A frame read but not processed (Ctrl-C during it) counts as dropped.
+                self.dropped = self.frames_in - self.processed
         wall = time.perf_counter() - started
         summary = Summary(
             self.frames_in,
@@ -264,6 +266,8 @@ def cli_run(args: argparse.Namespace) -> int:
         raise FogsightError(f"--threads must be at least 1 (got {args.threads})")
     if args.fade_every < 0:
         raise FogsightError(f"--fade-every must be >= 0 (got {args.fade_every})")
+    if args.max_frames is not None and args.max_frames < 1:
+        raise FogsightError(f"--max-frames must be at least 1 (got {args.max_frames})")
     camera = camera_for(args.source, args.camera)
     params = load_params(args.params) if args.params else None
     source = open_source(args.source, camera, args.fps)

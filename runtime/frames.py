@@ -30,16 +30,17 @@ def conform_frame(image: object, camera: Camera) -> tuple[np.ndarray, str | None
     image: a numpy array in RGB channel order, as the sources deliver it: (H, W) grey, (H, W, 1),
         (H, W, 3) RGB or (H, W, 4) RGBA; uint8, uint16 or float in [0, 1].
     Returns (frame, note): note is None when the frame was used as it came.
-    Raises BadFrame for an empty, tiny, huge or unreadable frame.
+    Raises BadFrame for an empty, tiny, huge, blank (one grey level) or unreadable frame.
     """
     if image is None:
         raise BadFrame("no image")
     if not isinstance(image, np.ndarray):
         raise BadFrame(f"not an image array ({type(image).__name__})")
-    if image.size == 0 or image.ndim < 2:
+    if image.ndim < 2 or image.ndim > 3:
+        plural = "" if image.ndim == 1 else "s"
+        raise BadFrame(f"not an image: {image.ndim} dimension{plural} (shape {image.shape})")
+    if image.size == 0:
         raise BadFrame(f"empty frame (shape {image.shape})")
-    if image.ndim > 3:
-        raise BadFrame(f"not an image: {image.ndim} dimensions (shape {image.shape})")
     height, width = image.shape[:2]
     if min(height, width) < MIN_SIDE_PX:
         raise BadFrame(f"frame is {width}×{height} px; needs at least {MIN_SIDE_PX} px a side")
@@ -59,6 +60,9 @@ def conform_frame(image: object, camera: Camera) -> tuple[np.ndarray, str | None
         rgb = to_rgb8(image, "frame", order="rgb")
     except FogsightError as error:
         raise BadFrame(str(error).removeprefix("frame: ")) from None
+    low, high, _, _ = cv2.minMaxLoc(rgb.reshape(height, -1))  # fast on an 8K frame, unlike numpy's
+    if low == high:  # one grey level: nothing to measure (a covered lens, a dead or blinded sensor)
+        raise BadFrame(f"blank frame: {_blank(int(low))}")
     if (width, height) != (camera.width, camera.height):
         # INTER_AREA averages when shrinking (no aliasing of lane markings); bilinear when enlarging.
         shrink = width * height > camera.width * camera.height
@@ -73,3 +77,11 @@ def conform_frame(image: object, camera: Camera) -> tuple[np.ndarray, str | None
             note += " (another aspect ratio: the camera geometry does not hold exactly)"
         notes.append(note)
     return rgb, "; ".join(notes) or None
+
+
+def _blank(level: int) -> str:
+    if level == 0:
+        return "all black (covered lens or no signal?)"
+    if level == 255:
+        return "all white (overexposed or blinded sensor?)"
+    return f"every pixel is {level}"

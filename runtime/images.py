@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import cv2
@@ -11,6 +12,9 @@ from .errors import FogsightError
 
 # OpenCV's decoders print their own warnings for broken files; ours say it in one line instead.
 cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+# FFmpeg (OpenCV's video backend) logs on its own ("moov atom not found", "header damaged"); quiet it
+# (AV_LOG_QUIET) unless the user asked for its log. Read when the backend first starts, so set here.
+os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
 
 _JPEG_START, _JPEG_END = b"\xff\xd8", b"\xff\xd9"
 _PNG_SIGNATURE, _PNG_END = b"\x89PNG\r\n\x1a\n", b"IEND"

@@ -27,7 +27,7 @@ from .camera import Camera
 from .dehaze import Dehazer
 from .errors import FogsightError
 from .fade import FogDensity
-from .frames import BadFrame, conform_frame
+from .frames import MAX_PIXELS, BadFrame, conform_frame
 from .params import DehazeParams
 from .session import first_line
 from .temporal import AdvisoryHold
@@ -112,6 +112,11 @@ class FogPipeline:
     ):
         if fade_every < 1:
             raise FogsightError(f"fade_every must be at least 1 frame (got {fade_every})")
+        if camera.width * camera.height > MAX_PIXELS:
+            raise FogsightError(
+                f"the camera is {camera.width}×{camera.height} px, more than {MAX_PIXELS // 1_000_000} Mpx "
+                "(check width and height in camera.toml)"
+            )
         self.camera = camera
         self.threads = threads
         self.estimator = VisibilityEstimator(visibility_model, camera, threads)
@@ -127,6 +132,13 @@ class FogPipeline:
         self.dehazer = Dehazer(dehaze_model, threads, params) if dehaze_model is not None else None
         self.fog_density = FogDensity(fade_model, threads) if fade_model is not None else None
         self.fade_every = int(fade_every)
+        graphs = [("visibility", self.estimator), ("dehazing", self.dehazer), ("FADE", self.fog_density)]
+        for graph, session in graphs:
+            if session is not None and min(camera.width, camera.height) < session.min_side:
+                raise FogsightError(
+                    f"the camera is {camera.width}×{camera.height} px; the {graph} graph needs at least "
+                    f"{session.min_side} px on each side (check width and height in camera.toml)"
+                )
         self._dehazed_frames = 0
         self._last: TrackedVisibility | None = None
         # Before the first usable frame nothing is known: no class, no limit (the records say why).

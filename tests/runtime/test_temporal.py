@@ -1,4 +1,4 @@
-"""Temporal filters of the horizon and of the inflection row."""
+"""Temporal filters of the horizon and of the inflection row, and the advisory hold."""
 
 from __future__ import annotations
 
@@ -6,7 +6,8 @@ import math
 
 import pytest
 
-from fogsight.runtime.temporal import HorizonFilter, InflectionFilter
+from fogsight.runtime.advisory import advise
+from fogsight.runtime.temporal import AdvisoryHold, HorizonFilter, InflectionFilter
 
 
 def test_horizon_is_the_calibration_until_a_vanishing_point_is_seen():
@@ -61,3 +62,112 @@ def test_bad_windows_are_refused():
         HorizonFilter(100.0, window=0)
     with pytest.raises(ValueError):
         InflectionFilter(window=0)
+
+
+# -- the advisory hold ----------------------------------------------------------------------------
+
+DENSE = advise(60.0)  # dense fog, a speed limit
+VERY_DENSE = advise(40.0)
+MODERATE = advise(200.0)
+CLEAR = advise(None)  # no fog, no limit
+STEP = 0.25  # s between frames: exact in binary, so the times compare exactly
+
+
+def shown_speeds(hold: AdvisoryHold, advisories) -> list[float | None]:
+    return [hold.update(i * STEP, a).speed_ms for i, a in enumerate(advisories)]
+
+
+def test_the_fixtures_are_ordered_as_the_fog():
+    assert VERY_DENSE.speed_ms < DENSE.speed_ms < MODERATE.speed_ms and CLEAR.speed_ms is None
+    assert (VERY_DENSE.category.value, DENSE.category.value, MODERATE.category.value) == (
+        "very_dense",
+        "dense",
+        "moderate",
+    )
+
+
+def test_a_lower_speed_applies_at_once():
+    hold = AdvisoryHold(hold_s=3.0)
+    assert hold.update(0.0, CLEAR) is CLEAR
+    assert hold.update(0.25, MODERATE) is MODERATE  # a limit ranks below no limit
+    assert hold.update(0.5, DENSE) is DENSE
+    assert hold.update(0.75, VERY_DENSE) is VERY_DENSE
+
+
+def test_a_higher_speed_only_after_it_has_held_for_hold_s():
+    hold = AdvisoryHold(hold_s=1.0)
+    sequence = [DENSE] * 4 + [MODERATE] * 12  # lighter fog from t = 1.0 s
+    shown = shown_speeds(hold, sequence)
+    up = 4 * STEP
+    for i, speed in enumerate(shown):
+        expected = MODERATE.speed_ms if i * STEP >= up + 1.0 else DENSE.speed_ms
+        assert speed == expected, (i * STEP, speed)
+
+
+def test_the_hold_restarts_when_the_fog_thickens_again():
+    hold = AdvisoryHold(hold_s=1.0)
+    sequence = [DENSE] * 2 + [MODERATE] * 3 + [DENSE] + [MODERATE] * 8  # a dense frame at t = 1.25 s
+    shown = shown_speeds(hold, sequence)
+    first_moderate = shown.index(MODERATE.speed_ms)
+    assert first_moderate * STEP == 1.25 + STEP + 1.0  # counted from the first moderate frame after it
+
+
+def test_no_flicker_between_two_classes_alternating_frame_by_frame():
+    hold = AdvisoryHold(hold_s=2.0)
+    shown = [hold.update(i * STEP, (DENSE, MODERATE)[i % 2]) for i in range(40)]
+    assert {a.category.value for a in shown} == {"dense"}
+    assert {a.speed_ms for a in shown} == {DENSE.speed_ms}
+
+
+def test_noise_within_the_margin_does_not_move_the_speed_up():
+    hold = AdvisoryHold(hold_s=0.5, margin=0.05)
+    base = advise(80.0)
+    slightly_more = advise(82.0)  # +2.5 % visibility, ~1 % speed, the same class
+    assert slightly_more.category == base.category
+    assert slightly_more.speed_ms < base.speed_ms * 1.05
+    shown = shown_speeds(hold, [base] + [slightly_more] * 20)
+    assert set(shown) == {base.speed_ms}
+    clearly_more = advise(95.0)  # beyond the margin: rises after the hold
+    assert clearly_more.speed_ms > base.speed_ms * 1.05
+    assert hold.update(30.0, clearly_more) is clearly_more  # the last lower frame left long ago
+
+
+def test_a_class_change_rises_even_within_the_margin():
+    hold = AdvisoryHold(hold_s=0.5, margin=0.5)
+    below, above = advise(99.0), advise(101.0)  # dense and moderate, nearly the same speed
+    assert below.category.value == "dense" and above.category.value == "moderate"
+    shown = [hold.update(i * STEP, a).category.value for i, a in enumerate([below] + [above] * 6)]
+    assert shown == ["dense", "dense", "dense", "moderate", "moderate", "moderate", "moderate"]
+
+
+def test_the_limit_is_lifted_only_after_the_hold():
+    hold = AdvisoryHold(hold_s=1.0)
+    shown = shown_speeds(hold, [DENSE] + [CLEAR] * 8)
+    assert shown == [DENSE.speed_ms] * 5 + [None] * 4  # clear from t = 0.25 s, lifted at 1.25 s
+
+
+def test_with_the_same_speed_the_denser_class_ranks_lower():
+    hold = AdvisoryHold(hold_s=1.0)
+    bound_low = advise(None, resolvable_m=500.0)  # beyond what is resolved: at most low fog, no limit
+    assert bound_low.category.value == "low" and bound_low.speed_ms is None
+    hold.update(0.0, CLEAR)
+    assert hold.update(0.25, bound_low) is bound_low  # at once
+    assert hold.update(0.5, CLEAR) is bound_low
+    assert hold.update(1.5, CLEAR) is CLEAR  # once the "low" frame has left the window
+
+
+def test_time_not_frames_counts_so_dropped_frames_do_not_stretch_the_hold():
+    hold = AdvisoryHold(hold_s=3.0)
+    hold.update(0.0, DENSE)
+    assert hold.update(3.5, MODERATE) is MODERATE  # 3.5 s later, after 80 dropped frames
+
+
+def test_a_zero_hold_follows_every_frame():
+    hold = AdvisoryHold(hold_s=0.0)
+    assert shown_speeds(hold, [DENSE, MODERATE, DENSE]) == [DENSE.speed_ms, MODERATE.speed_ms, DENSE.speed_ms]
+
+
+@pytest.mark.parametrize(("hold_s", "margin"), [(-1.0, 0.05), (math.nan, 0.05), (math.inf, 0.05), (3, -0.1)])
+def test_bad_hold_settings_are_refused(hold_s, margin):
+    with pytest.raises(ValueError, match="hold_s and margin"):
+        AdvisoryHold(hold_s, margin)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import textwrap
@@ -9,6 +10,7 @@ import textwrap
 import cv2
 
 from ..conftest import hazy_scene
+from .loop_helpers import synth_frames, write_folder
 
 BLOCK_HOST_PACKAGES = textwrap.dedent(
     """
@@ -95,3 +97,43 @@ def test_host_commands_on_the_device_say_they_need_the_host_extra(tmp_path):
     )
     assert result.returncode == 2
     assert "needs the host extra" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_run_command_runs_on_the_device_install(visibility_model, dehaze_model, tmp_path):
+    folder = write_folder(tmp_path / "drive", synth_frames(3, k=0.06))
+    (folder / "frame_00003.png").write_bytes(b"")  # a bad frame among them
+    jsonl, video = tmp_path / "records.jsonl", tmp_path / "drive.mp4"
+    argv = [
+        "run",
+        str(folder),
+        "--model",
+        str(visibility_model),
+        "--dehaze",
+        "--dehaze-model",
+        str(dehaze_model),
+        "--fade-every",
+        "0",
+        "--jsonl",
+        str(jsonl),
+        "--video",
+        str(video),
+        "--threads",
+        "1",
+    ]
+    result = _run_device_python(
+        f"""
+        import sys
+        from fogsight.runtime.cli import main
+        code = main({argv!r})
+        assert not any(name.split(".")[0] in {{"torch", "kornia", "onnx"}} for name in sys.modules)
+        sys.exit(code)
+        """,
+        tmp_path,
+    )
+    assert result.returncode == 0, result.stderr
+    assert "Traceback" not in result.stderr
+    records = [json.loads(line) for line in jsonl.read_text().splitlines()]
+    assert [r["status"] for r in records] == ["ok", "ok", "ok", "bad_frame"]
+    assert records[3]["reason"] == "empty file" and all(r["fade"] is None for r in records)
+    assert "frames in 4, processed 4" in result.stdout
+    assert int(cv2.VideoCapture(str(video)).get(cv2.CAP_PROP_FRAME_COUNT)) == 4
