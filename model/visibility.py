@@ -17,13 +17,16 @@ puts the inflection point of I(v) at v_i = v_h + kλ/2, so k = 2(v_i − v_h)/λ
 
 The steps:
 1. `frame_grey`: BT.601 grey levels of the uint8 RGB frame;
-2. `canny_deriche`: Deriche's smoothing and derivative filters as truncated FIR kernels, non-maximum
-   suppression, double threshold, hysteresis as a bounded number of constrained dilations;
+2. `canny_deriche`: Deriche's smoothing and derivative filters as truncated FIR kernels (depthwise
+   convolutions over row bands), non-maximum suppression, double threshold, hysteresis as a bounded
+   number of constrained dilations;
 3. `hough_accumulator`, `hough_lines`, `refine_lines`: a (θ, ρ) accumulator over the edge pixels of
    the lower half, its m highest peaks, each refined by a total least squares fit to its pixels;
 4. `vanishing_point`: all pairs of the m lines, consensus within r pixels, centroid of the best set
    (its row is the horizon v_h, searched within a few degrees of pitch of the calibrated horizon);
-5. `grow_region`: the road region grown upward from a seed at the bottom, one `scan` over the rows;
+5. `growth_conditions`: where the road region grown upward from a seed at the bottom may go
+   (`grow_region` grows it, one `scan` over the rows; the graph only needs its band, which is the
+   band of the conditions: no growing);
 6. `widest_band`: the widest vertical band crossing the region from bottom to top;
 7. `band_profile`, `monotone_profile`, `inflection`: the band's per-row median, smoothed monotone,
    the maxima of its derivative, a Koschmieder fit per maximum, the best fit's row v_i;
@@ -39,12 +42,12 @@ import torch
 import torch.nn.functional as F
 from torch._higher_order_ops import scan
 
-from .dehaze import luma_permille
-
 # Smallest denominators (pixels, grey levels², …): every division of the graph is guarded by one.
 EPS = 1e-6
 # Stand-in for +∞ inside the graph (grey levels, pixels): finite, so masks can multiply it.
 BIG = 1e6
+# BT.601 luma weights, ×1000 (those of fogsight.model.dehaze.luma_permille).
+_LUMA_PERMILLE = (299.0, 587.0, 114.0)
 # Steps of the running extrema (`running_max_down`): 2^14 covers the exporter's largest frame side.
 _PREFIX_STEPS = 14
 
@@ -53,7 +56,7 @@ class Edges(NamedTuple):
     edges: torch.Tensor  # (H, W) float 1.0 on an edge pixel, 0.0 elsewhere
     gx: torch.Tensor  # (H, W) horizontal derivative, grey levels per pixel
     gy: torch.Tensor  # (H, W) vertical derivative (positive downwards), grey levels per pixel
-    magnitude: torch.Tensor  # (H, W) gradient magnitude, grey levels per pixel
+    squared_magnitude: torch.Tensor  # (H, W) gx² + gy², (grey levels per pixel)²
 
 
 class Lines(NamedTuple):
@@ -90,13 +93,22 @@ class Inflection(NamedTuple):
 def frame_grey(frame: torch.Tensor) -> torch.Tensor:
     """Grey levels Y = 0.299 R + 0.587 G + 0.114 B of the camera frame (not rounded).
 
+    The frame's levels in memory order are R, G, B, R, G, B, …: one convolution with the weights
+    (299, 587, 114) and stride 3 gives 1000·Y (faster in onnxruntime than transposing the frame into
+    planes or a (H·W, 3) × (3, 1) product).
+
     Args:
         frame: (H, W, 3) uint8 RGB.
     Returns:
         (H, W) float32 in [0, 255].
     """
-    planes = frame.permute(2, 0, 1).unsqueeze(0).to(torch.float32)
-    return (luma_permille(planes) * (1.0 / 1000.0)).reshape(frame.shape[0], frame.shape[1])
+    height, width = frame.shape[0], frame.shape[1]
+    weights = torch.tensor(_LUMA_PERMILLE, dtype=torch.float32, device=frame.device).reshape(1, 1, 3)
+    levels = frame.to(torch.float32).reshape(1, 1, height * width * 3)
+    permille = F.conv1d(levels, weights, stride=3).reshape(height, width)  # integers < 2²⁴: exact
+    # Scaled after the reshape: onnxruntime would fold a scale right after the convolution into its
+    # weights (0.299, …), which rounds differently from luma_permille(…) / 1000.
+    return permille * (1.0 / 1000.0)
 
 
 # -- 2. edges -------------------------------------------------------------------------------------
@@ -129,12 +141,49 @@ def deriche_kernels(alpha: float) -> tuple[torch.Tensor, torch.Tensor]:
     return (smooth / smooth.sum()).float(), (deriv / (x * deriv).sum()).float()
 
 
+def _depthwise(x: torch.Tensor, taps: torch.Tensor, vertical: bool) -> torch.Tensor:
+    """One 1D filter applied to every channel of x (a depthwise convolution, no padding).
+
+    Args:
+        x: (1, C, h, w); taps: (2r + 1,); vertical: filter along h, else along w.
+    Returns:
+        (1, C, h − 2r, w) when vertical, else (1, C, h, w − 2r).
+    """
+    channels = x.shape[1]
+    shape = (channels, 1, -1, 1) if vertical else (channels, 1, 1, -1)
+    weight = taps.to(x.device).reshape(1, 1, -1).expand(channels, -1, -1).reshape(shape)
+    return F.conv2d(x, weight, groups=channels)
+
+
+def _row_bands(rows: torch.Tensor, height, count: int, band: int, halo: int) -> torch.Tensor:
+    """The rows of an image cut into `count` bands of `band` rows, each with `halo` rows of its
+    neighbours on either side (rows outside the image repeat its first or last row).
+
+    Args:
+        rows: (R, W), the image in its first `height` rows (H, count·band ≥ H; the others unused).
+    Returns:
+        (1, count, band + 2·halo, W): band c holds the image rows c·band − halo … c·band + band + halo − 1.
+    """
+    first = torch.arange(count, device=rows.device).reshape(-1, 1) * band - halo
+    index = (first + torch.arange(band + 2 * halo, device=rows.device).reshape(1, -1)).clamp(0, height - 1)
+    return rows.index_select(0, index.reshape(-1)).reshape(1, count, band + 2 * halo, rows.shape[1])
+
+
+# Row bands of the Deriche convolutions: onnxruntime runs a depthwise convolution whose channel count
+# is a multiple of its vector block (8 with AVX2, 16 with AVX-512) in its blocked NCHWc layout, about
+# three times faster than a single-channel or batched 1D convolution; the frame's rows, cut into this
+# many bands, are the channels.
+_BANDS = 16
+
+
 def deriche_gradient(grey: torch.Tensor, alpha: float) -> tuple[torch.Tensor, torch.Tensor]:
     """Separable Deriche gradient: gx = g_u ∗ f_v ∗ I, gy = g_v ∗ f_u ∗ I (replicate borders).
 
-    One horizontal convolution with the rows as the batch (a 1D convolution: faster in onnxruntime
-    than a 1×n 2D one) gives f_u∗I and g_u∗I as two channels, one grouped vertical convolution
-    finishes both.
+    The rows are cut into _BANDS bands of n = ⌈H/_BANDS⌉ rows, the channels of depthwise
+    convolutions: the horizontal pass (f_u∗I and g_u∗I) needs no rows of the neighbouring bands; for
+    the vertical pass the bands are cut again with r rows of their neighbours on either side (rows
+    outside the frame repeat the first or last row: the replicate border). Each output is one
+    depthwise convolution of the whole frame.
 
     Args:
         grey: (H, W) grey levels.
@@ -144,19 +193,24 @@ def deriche_gradient(grey: torch.Tensor, alpha: float) -> tuple[torch.Tensor, to
     smooth, deriv = deriche_kernels(alpha)
     r = (smooth.numel() - 1) // 2
     height, width = grey.shape[0], grey.shape[1]
-    horizontal = torch.stack([smooth, deriv]).reshape(2, 1, -1).to(grey.device)
-    vertical = torch.stack([deriv, smooth]).reshape(2, 1, -1, 1).to(grey.device)
-    x = F.pad(grey.reshape(1, 1, height, width), (r, r, r, r), mode="replicate")
-    x = F.conv1d(x.reshape(height + 2 * r, 1, width + 2 * r), horizontal)  # (H + 2r, 2, W): f_u∗I, g_u∗I
-    x = x.permute(1, 0, 2).reshape(1, 2, height + 2 * r, width)
-    x = F.conv2d(x, vertical, groups=2)  # (1, 2, H, W): g_v∗f_u∗I = gy, f_v∗g_u∗I = gx
-    return x[0, 1], x[0, 0]
+    band = (height + _BANDS - 1) // _BANDS
+    # Replicate r columns either side; pad the rows to _BANDS·n (rows H… are never read below).
+    x = F.pad(grey.reshape(1, 1, height, width), (r, r, 0, _BANDS * band - height), mode="replicate")
+    x = x.reshape(1, _BANDS, band, width + 2 * r)
+    along_u = _depthwise(x, smooth, vertical=False).reshape(_BANDS * band, width)  # f_u∗I
+    across_u = _depthwise(x, deriv, vertical=False).reshape(_BANDS * band, width)  # g_u∗I
+    gy = _depthwise(_row_bands(along_u, height, _BANDS, band, r), deriv, vertical=True)
+    gx = _depthwise(_row_bands(across_u, height, _BANDS, band, r), smooth, vertical=True)
+    return gx.reshape(_BANDS * band, width)[:height], gy.reshape(_BANDS * band, width)[:height]
 
 
 def _shifted(x: torch.Tensor, dv: int, du: int) -> torch.Tensor:
-    """x[v + dv, u + du] for each (v, u), zero outside the frame. x: (H + 2, W + 2) zero-padded."""
-    height, width = x.shape[0] - 2, x.shape[1] - 2
-    return x[1 + dv : 1 + dv + height, 1 + du : 1 + du + width]
+    """x[v + dv, u + du] for each (v, u), zero outside the frame; x: (H, W), |dv|, |du| ≤ 1.
+
+    One pad that crops one side and pads the other (a single ONNX Pad; two slices of a padded copy
+    would be three full-frame copies).
+    """
+    return F.pad(x, (-du, du, -dv, dv))
 
 
 def non_maximum_suppression(gx: torch.Tensor, gy: torch.Tensor, magnitude: torch.Tensor) -> torch.Tensor:
@@ -167,14 +221,15 @@ def non_maximum_suppression(gx: torch.Tensor, gy: torch.Tensor, magnitude: torch
     ≥ the one ahead (one pixel of a plateau survives).
 
     Args:
-        gx, gy, magnitude: (H, W).
+        gx, gy: (H, W); magnitude: (H, W) the gradient magnitude or any increasing function of it
+            (`canny_deriche` passes the squared magnitude: no square root).
     Returns:
         (H, W) bool, True where the pixel is a directional maximum.
     """
-    padded = F.pad(magnitude.unsqueeze(0), (1, 1, 1, 1)).squeeze(0)
-    ax, ay = gx.abs(), gy.abs()
-    horizontal = ay <= 0.41421356 * ax  # gradient along u: compare left/right
-    vertical = ay >= 2.41421356 * ax
+    # |gy| ≤ tan 22.5°·|gx| and |gy| ≥ tan 67.5°·|gx| on the squares (no absolute values).
+    gxx, gyy = gx * gx, gy * gy
+    horizontal = gyy <= 0.17157288 * gxx  # gradient along u: compare left/right
+    vertical = gyy >= 5.82842712 * gxx
     diagonal = ~(horizontal | vertical)
     same_sign = (gx * gy) > 0  # gradient towards (+u, +v): the ↘ diagonal
     pairs = (
@@ -185,7 +240,9 @@ def non_maximum_suppression(gx: torch.Tensor, gy: torch.Tensor, magnitude: torch
     )
     keep = None
     for sector, behind, ahead in pairs:
-        is_max = sector & (magnitude > _shifted(padded, *behind)) & (magnitude >= _shifted(padded, *ahead))
+        is_max = (
+            sector & (magnitude > _shifted(magnitude, *behind)) & (magnitude >= _shifted(magnitude, *ahead))
+        )
         keep = is_max if keep is None else keep | is_max
     return keep
 
@@ -221,11 +278,12 @@ def canny_deriche(
         Edges.
     """
     gx, gy = deriche_gradient(grey, alpha)
-    magnitude = torch.sqrt(gx * gx + gy * gy + EPS)
-    thin = non_maximum_suppression(gx, gy, magnitude)
-    strong = (thin & (magnitude > high)).to(grey.dtype)
-    weak = (thin & (magnitude > low)).to(grey.dtype)
-    return Edges(hysteresis(strong, weak, rounds), gx, gy, magnitude)
+    # The squared magnitude throughout: the thinning and the thresholds only compare magnitudes.
+    squared = gx * gx + gy * gy
+    thin = non_maximum_suppression(gx, gy, squared)
+    strong = (thin & (squared > high * high)).to(grey.dtype)
+    weak = (thin & (squared > low * low)).to(grey.dtype)
+    return Edges(hysteresis(strong, weak, rounds), gx, gy, squared)
 
 
 # -- 3. lines -------------------------------------------------------------------------------------
@@ -237,23 +295,22 @@ class EdgePixels(NamedTuple):
     normal: torch.Tensor  # (E,) gradient direction folded into [0, π), radians
 
 
-def edge_pixels(edges: Edges, from_row: torch.Tensor) -> EdgePixels:
-    """The edge pixels in rows ≥ from_row (nonzero()), in frame-centre coordinates, with the normal of
-    the line through each (its gradient direction).
+def edge_pixels(edges: Edges, from_row: int) -> EdgePixels:
+    """The edge pixels in rows ≥ from_row (nonzero() of those rows only), in frame-centre
+    coordinates, with the normal of the line through each (its gradient direction).
 
     Args:
-        edges: Edges of the frame; from_row: () int64.
+        edges: Edges of the frame; from_row: first row (a Python or symbolic int).
     Returns:
         EdgePixels of E pixels (E data-dependent).
     """
     height, width = edges.edges.shape[0], edges.edges.shape[1]
-    rows = torch.arange(height, device=edges.edges.device).reshape(-1, 1)
-    lower = edges.edges * (rows >= from_row).to(edges.edges.dtype)
-    where = torch.nonzero(lower.reshape(-1) > 0.5).reshape(-1)  # (E,) flat pixel indices
-    gx = edges.gx.reshape(-1).index_select(0, where)
-    gy = edges.gy.reshape(-1).index_select(0, where)
-    v = torch.div(where, width, rounding_mode="floor")
-    u = where - v * width
+    where = torch.nonzero(edges.edges[from_row:] > 0.5)  # (E, 2): row − from_row, column
+    v = where[:, 0] + from_row
+    u = where[:, 1]
+    flat = v * width + u
+    gx = edges.gx.reshape(-1).index_select(0, flat)
+    gy = edges.gy.reshape(-1).index_select(0, flat)
     normal = torch.atan2(gy, gx)
     normal = normal + math.pi * (normal < 0).to(normal.dtype)
     return EdgePixels(
@@ -269,7 +326,9 @@ def hough_accumulator(
     A line is x·cos θ + y·sin θ = ρ in the frame-centre coordinates of `edge_pixels`, θ ∈ [0, π);
     ρ is normalised by the diagonal D: bin ⌊(ρ/D + 1/2)·rho_bins⌋. Each edge pixel votes only for the
     2·spread + 1 θ bins around its gradient direction (the normal of the line through it), which
-    removes the votes that can never form a peak. The votes are a scatter_add into the flattened grid.
+    removes the votes that can never form a peak. The ρ of a pixel's 2·spread + 1 bins come from its
+    ρ at the central bin by the angle-addition formulas (one small matrix product, no cos or sin per
+    vote); the votes are a scatter_add into the flattened grid.
 
     Args:
         pixels: from `edge_pixels`.
@@ -279,15 +338,24 @@ def hough_accumulator(
     Returns:
         (theta_bins, rho_bins) float32 votes.
     """
+    device = pixels.x.device
     centre_bin = torch.floor(pixels.normal * (theta_bins / math.pi) + 0.5).to(torch.int64)
-    offsets = torch.arange(-spread, spread + 1, device=pixels.x.device).reshape(1, -1)
-    bins = centre_bin.reshape(-1, 1) + offsets  # (E, 2s + 1)
-    bins = bins - torch.div(bins, theta_bins, rounding_mode="floor") * theta_bins
-    theta = bins.to(torch.float32) * (math.pi / theta_bins)
-    rho = pixels.x.reshape(-1, 1) * torch.cos(theta) + pixels.y.reshape(-1, 1) * torch.sin(theta)
-    rho_bin = torch.floor((rho / diagonal + 0.5) * rho_bins).clamp(0, rho_bins - 1).to(torch.int64)
+    offsets = torch.arange(-spread, spread + 1, device=device)
+    raw = centre_bin.reshape(-1, 1) + offsets.reshape(1, -1)  # (E, 2s + 1), may leave [0, T)
+    bins = raw - torch.div(raw, theta_bins, rounding_mode="floor") * theta_bins
+    # ρ(θc + δ) = (x cos θc + y sin θc)·cos δ + (y cos θc − x sin θc)·sin δ: one (E, 2) × (2, 2s + 1)
+    # product, in bins (×rho_bins/D); a bin that wrapped round is θ ∓ π, the same line with −ρ.
+    centre = centre_bin.to(torch.float32) * (math.pi / theta_bins)
+    cos, sin = torch.cos(centre), torch.sin(centre)
+    scale = rho_bins / diagonal
+    along = (pixels.x * cos + pixels.y * sin) * scale
+    across = (pixels.y * cos - pixels.x * sin) * scale
+    delta = offsets.to(torch.float32) * (math.pi / theta_bins)
+    rho = torch.stack([along, across], dim=1) @ torch.stack([torch.cos(delta), torch.sin(delta)])
+    flip = 1.0 - 2.0 * (raw != bins).to(torch.float32)
+    rho_bin = torch.floor(rho * flip + rho_bins * 0.5).clamp(0, rho_bins - 1).to(torch.int64)
     index = (bins * rho_bins + rho_bin).reshape(-1)
-    votes = torch.zeros(theta_bins * rho_bins, dtype=torch.float32, device=pixels.x.device)
+    votes = torch.zeros(theta_bins * rho_bins, dtype=torch.float32, device=device)
     votes = votes.scatter_add(0, index, torch.ones_like(index, dtype=torch.float32))
     return votes.reshape(theta_bins, rho_bins)
 
@@ -300,23 +368,30 @@ def refine_lines(lines: Lines, pixels: EdgePixels, distance: torch.Tensor, angle
     principal axis of their scatter: direction φ = ½·atan2(2·s_xy, s_xx − s_yy), normal θ = φ + π/2.
     A line with fewer than 2 supporters keeps its accumulator values.
 
+    The distances are one (E, 3) × (3, m) product and the supporters' sums of 1, x, y, x², y², xy one
+    (m, E) × (E, 6) product (the scatter from the raw moments: s_xx = Σx² − n·x̄², …; the coordinates
+    are centred on the frame, so the cancellation is small).
+
     Args:
         lines: (m,) from `hough_lines`; pixels: from `edge_pixels`.
         distance: () pixels; angle: radians.
     Returns:
         Lines with refined θ, ρ (same votes and validity).
     """
-    cos, sin = torch.cos(lines.theta).reshape(1, -1), torch.sin(lines.theta).reshape(1, -1)
     x, y = pixels.x.reshape(-1, 1), pixels.y.reshape(-1, 1)
-    off = (x * cos + y * sin - lines.rho.reshape(1, -1)).abs()  # (E, m)
+    ones = torch.ones_like(x)
+    line_rows = torch.stack([torch.cos(lines.theta), torch.sin(lines.theta), -lines.rho])  # (3, m)
+    off = (torch.cat([x, y, ones], dim=1) @ line_rows).abs()  # (E, m)
     turn = (pixels.normal.reshape(-1, 1) - lines.theta.reshape(1, -1)).abs()
     turn = torch.minimum(turn, math.pi - turn)
     w = ((off <= distance) & (turn <= angle)).to(x.dtype)
-    n = w.sum(dim=0)
+    moments = w.t() @ torch.cat([ones, x, y, x * x, y * y, x * y], dim=1)  # (m, 6)
+    n = moments[:, 0]
     scale = 1.0 / n.clamp_min(1.0)
-    mx, my = (w * x).sum(dim=0) * scale, (w * y).sum(dim=0) * scale
-    dx, dy = x - mx.reshape(1, -1), y - my.reshape(1, -1)
-    sxx, syy, sxy = (w * dx * dx).sum(dim=0), (w * dy * dy).sum(dim=0), (w * dx * dy).sum(dim=0)
+    mx, my = moments[:, 1] * scale, moments[:, 2] * scale
+    sxx = moments[:, 3] - n * mx * mx
+    syy = moments[:, 4] - n * my * my
+    sxy = moments[:, 5] - n * mx * my
     theta = 0.5 * torch.atan2(2.0 * sxy, sxx - syy) + math.pi / 2  # in (0, π]
     theta = theta - math.pi * (theta >= math.pi).to(theta.dtype)
     rho = mx * torch.cos(theta) + my * torch.sin(theta)
@@ -334,8 +409,17 @@ def hough_lines(
     nms: int,
     min_votes: torch.Tensor,
     min_angle_deg: float,
+    pool: int = 256,
 ) -> Lines:
-    """The `lines` highest peaks of the accumulator: max-pool non-maximum suppression, top-k, ≥ n votes.
+    """The `lines` highest peaks of the accumulator: non-maximum suppression in a nms × nms window,
+    top-k, ≥ n votes.
+
+    A bin is a peak when no bin of its window (clipped at the grid's borders) has more votes. Every
+    bin with more votes than a bin of the `pool` highest is itself among them, so the peak test of
+    those candidates needs only the candidates: one top-k over the grid, then a pool × pool
+    comparison instead of two max-pools over the whole grid. The lines are the first `lines`
+    candidates that are peaks, in the top-k's order (votes, then bin index); when fewer than `lines`
+    candidates are peaks the rest are invalid.
 
     Lines within min_angle_deg of the horizontal (normal near π/2: the horizon, the ends of dashes,
     the roofs) carry no vanishing-point information and are left out.
@@ -346,24 +430,47 @@ def hough_lines(
         lines: m, peaks returned.
         nms: odd side of the suppression window in bins.
         min_votes: () n, the least votes of a valid line.
+        pool: candidates of the peak test (at least `lines`).
     Returns:
         Lines with (m,) tensors in the frame-centre coordinates of `hough_accumulator`.
     """
     theta_bins, rho_bins = votes.shape[0], votes.shape[1]
+    pool = min(max(pool, lines), theta_bins * rho_bins)
     theta = torch.arange(theta_bins, dtype=torch.float32, device=votes.device) * (math.pi / theta_bins)
     steep = ((theta - math.pi / 2).abs() >= math.radians(min_angle_deg)).to(votes.dtype)
     votes = votes * steep.reshape(-1, 1)
-    grid = votes.reshape(1, 1, theta_bins, rho_bins)
-    local = F.max_pool2d(grid, kernel_size=(1, nms), stride=1, padding=(0, nms // 2))
-    local = F.max_pool2d(local, kernel_size=(nms, 1), stride=1, padding=(nms // 2, 0))
-    peak = (grid >= local).to(votes.dtype)
-    best, index = torch.topk((grid * peak).reshape(-1), lines)
-    theta_index = torch.div(index, rho_bins, rounding_mode="floor")
-    rho_index = index - theta_index * rho_bins
+    # The pool highest bins in two steps (one top-k over 184k bins is slow): the pool highest
+    # maxima of blocks of _BLOCK ρ bins, then the pool highest bins of those blocks. A bin among the
+    # pool highest lies in a block whose maximum is among the pool highest: the result is the same.
+    blocks = (rho_bins + _BLOCK - 1) // _BLOCK
+    padded = F.pad(votes, (0, blocks * _BLOCK - rho_bins), value=-1.0)  # (T, blocks·_BLOCK)
+    block_max = F.max_pool2d(padded.reshape(1, 1, theta_bins, -1), (1, _BLOCK), (1, _BLOCK))
+    _, block = torch.topk(block_max.reshape(-1), min(pool, theta_bins * blocks))
+    inner = torch.arange(_BLOCK, device=votes.device).reshape(1, -1)
+    members = (block.reshape(-1, 1) * _BLOCK + inner).reshape(-1)  # flat index into padded
+    value, at = torch.topk(padded.reshape(-1).index_select(0, members), pool)  # (pool,) highest first
+    member = members.index_select(0, at)
+    theta_index = torch.div(member, blocks * _BLOCK, rounding_mode="floor")
+    rho_index = member - theta_index * (blocks * _BLOCK)
+    near = ((theta_index.reshape(-1, 1) - theta_index.reshape(1, -1)).abs() <= nms // 2) & (
+        (rho_index.reshape(-1, 1) - rho_index.reshape(1, -1)).abs() <= nms // 2
+    )
+    beaten = (near & (value.reshape(1, -1) > value.reshape(-1, 1))).to(votes.dtype).amax(dim=1)
+    peak = 1.0 - beaten
+    # The first `lines` peaks in candidate order: rank scores are distinct, so the order is fixed.
+    rank = torch.arange(pool, 0, -1, dtype=torch.float32, device=votes.device)
+    _, pick = torch.topk(rank * peak, lines)
+    best = (value * peak).index_select(0, pick)
+    theta_index = theta_index.index_select(0, pick)
+    rho_index = rho_index.index_select(0, pick)
     diagonal = (votes.new_tensor(0.0) + height * height + width * width).sqrt()
     rho = ((rho_index.to(torch.float32) + 0.5) / rho_bins - 0.5) * diagonal
     valid = (best >= min_votes.clamp_min(1.0)).to(votes.dtype)
     return Lines(theta_index.to(torch.float32) * (math.pi / theta_bins), rho, best, valid)
+
+
+# Hough bins per block of the first top-k step of `hough_lines`.
+_BLOCK = 8
 
 
 # -- 4. vanishing point ---------------------------------------------------------------------------
@@ -456,7 +563,9 @@ def blocking_edges(edges: Edges, fog_slope: torch.Tensor) -> torch.Tensor:
         (H, W) float 0/1.
     """
     fog_like = (
-        (edges.gy.abs() >= 2.41421356 * edges.gx.abs()) & (edges.gy < 0) & (edges.magnitude < fog_slope)
+        (edges.gy.abs() >= 2.41421356 * edges.gx.abs())
+        & (edges.gy < 0)
+        & (edges.squared_magnitude < fog_slope * fog_slope)
     )
     return edges.edges * (1.0 - fog_like.to(edges.edges.dtype))
 
@@ -492,9 +601,9 @@ def growth_conditions(
     below = torch.cat([grey[1:], grey[height - 1 :]], dim=0)  # the last row compares with itself
     similar = ((below - grey).abs() < step_tolerance) & ((grey - seed).abs() < seed_tolerance)
     rows = torch.arange(height, device=grey.device).reshape(-1, 1)
-    last = (rows == height - 1).to(grey.dtype)
-    start = (1.0 - last) + last * window.reshape(1, -1)  # the seed columns on the last row
-    return (1.0 - edges) * similar.to(grey.dtype) * start
+    start = (rows < height - 1) | (window > 0.5).reshape(1, -1)  # the seed columns on the last row
+    # Boolean masks (cheaper than float products over the frame), one cast at the end.
+    return (similar & start & (edges < 0.5)).to(grey.dtype)
 
 
 def grow_region(conditions: torch.Tensor) -> torch.Tensor:
@@ -855,9 +964,8 @@ def estimate_visibility(
 
     grey = frame_grey(frame)
     edges = canny_deriche(grey, h.deriche_alpha, t(h.canny_low), t(h.canny_high), h.hysteresis_rounds)
-    half = torch.tensor(height // 2, dtype=torch.int64, device=frame.device)
     diagonal = (torch.zeros((), device=frame.device) + height * height + width * width).sqrt()
-    pixels = edge_pixels(edges, half)
+    pixels = edge_pixels(edges, height // 2)
     votes = hough_accumulator(pixels, h.theta_bins, h.rho_bins, h.vote_spread, diagonal)
     lines = hough_lines(votes, height, width, h.lines, h.peak_window, t(h.min_votes), h.min_line_angle_deg)
     bin_width = math.pi / h.theta_bins
@@ -877,8 +985,8 @@ def estimate_visibility(
         t(h.seed_tolerance),
         t(h.step_tolerance),
     )
-    region = grow_region(conditions)
-    band = widest_band(region, h.band_slack)
+    # The band of the grown region is the band of its conditions (see `widest_band`): no growing.
+    band = widest_band(conditions, h.band_slack)
     profile = band_profile(grey, band, h.band_width)
     found = band.found * (band.top.to(torch.float32) < v_h - h.above_horizon).to(torch.float32)
     band = band._replace(found=found)

@@ -62,7 +62,8 @@ def test_model_passes_the_checker_and_keeps_dynamic_sizes(visibility_model):
     assert [d.dim_param for d in dims[:2]] == ["height", "width"] and dims[2].dim_value == 3
     assert inputs["frame"].type.tensor_type.elem_type == onnx.TensorProto.UINT8
     assert [o.name for o in model.graph.output] == list(VISIBILITY_OUTPUTS)
-    assert sum(n.op_type == "Scan" for n in model.graph.node) == 1
+    # The band is taken from the growth conditions: no region-growing Scan, no loop at all.
+    assert not any(n.op_type in ("Scan", "Loop") for n in model.graph.node)
 
 
 def test_metadata_states_graph_units_camera_and_hyper_parameters(visibility_model):

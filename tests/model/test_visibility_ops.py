@@ -45,6 +45,28 @@ def test_deriche_kernels_are_normalised(alpha):
     assert gy.abs().max() < 1e-4
 
 
+@pytest.mark.parametrize("shape", [(24, 24), (383, 512), (37, 600), (101, 157), (600, 37)])
+def test_banded_deriche_gradient_is_the_direct_separable_convolution(shape):
+    grey = torch.from_numpy(np.random.default_rng(shape[0]).uniform(0, 255, shape).astype(np.float32))
+    smooth, deriv = V.deriche_kernels(2.0)
+    r = (smooth.numel() - 1) // 2
+    x = torch.nn.functional.pad(grey.reshape(1, 1, *shape), (r, r, r, r), mode="replicate")
+    conv = torch.nn.functional.conv2d
+    gx = conv(conv(x, deriv.reshape(1, 1, 1, -1)), smooth.reshape(1, 1, -1, 1))[0, 0]
+    gy = conv(conv(x, smooth.reshape(1, 1, 1, -1)), deriv.reshape(1, 1, -1, 1))[0, 0]
+    got_x, got_y = V.deriche_gradient(grey, 2.0)
+    assert got_x.shape == got_y.shape == shape
+    assert torch.allclose(got_x, gx, atol=1e-3) and torch.allclose(got_y, gy, atol=1e-3)
+
+
+def test_grey_is_exact_on_the_levels():
+    frame = torch.from_numpy(np.random.default_rng(1).integers(0, 256, (31, 17, 3), dtype=np.uint8))
+    planes = frame.permute(2, 0, 1).to(torch.float64)
+    permille = 299 * planes[0] + 587 * planes[1] + 114 * planes[2]
+    expected = permille.to(torch.float32) * torch.tensor(1.0 / 1000.0, dtype=torch.float32)
+    assert torch.equal(V.frame_grey(frame), expected)
+
+
 def test_edges_of_a_step_image_are_one_thin_column():
     grey = torch.zeros(40, 60)
     grey[:, 30:] = 100.0
@@ -88,7 +110,7 @@ def _line_edges(lines_uv, height=240, width=320) -> V.Edges:
         normal /= np.linalg.norm(normal)
         edges[v, u] = 1.0
         gx[v, u], gy[v, u] = float(normal[0]) * 50, float(normal[1]) * 50
-    return V.Edges(edges, gx, gy, torch.sqrt(gx * gx + gy * gy))
+    return V.Edges(edges, gx, gy, gx * gx + gy * gy)
 
 
 def _line_through(u, v, theta, height, width):
@@ -101,7 +123,7 @@ def test_hough_finds_known_lines_and_refinement_sharpens_them():
     vp = (170.0, 90.0)
     ends = [(20.0, 239.0), (300.0, 239.0), (0.0, 200.0)]
     edges = _line_edges([(vp, end) for end in ends], height, width)
-    pixels = V.edge_pixels(edges, torch.tensor(height // 2))
+    pixels = V.edge_pixels(edges, height // 2)
     diagonal = t(math.hypot(height, width))
     votes = V.hough_accumulator(pixels, 360, 512, 5, diagonal)
     lines = V.hough_lines(votes, height, width, 4, 9, t(30.0), 15.0)
@@ -121,6 +143,43 @@ def test_hough_finds_known_lines_and_refinement_sharpens_them():
     point = V.vanishing_point(refined, height, width, t(4.0), t(0.0), t(height - 1.0))
     assert float(point.score) == 3.0
     assert abs(float(point.u) - vp[0]) < 1.5 and abs(float(point.v) - vp[1]) < 1.5
+
+
+def _max_pool_peaks(votes, lines, nms, min_votes, min_angle_deg):
+    """The peak picking the pooled candidates stand in for: max-pool suppression over the whole grid."""
+    theta_bins, rho_bins = votes.shape
+    theta = torch.arange(theta_bins, dtype=torch.float32) * (math.pi / theta_bins)
+    votes = votes * ((theta - math.pi / 2).abs() >= math.radians(min_angle_deg)).float().reshape(-1, 1)
+    grid = votes.reshape(1, 1, theta_bins, rho_bins)
+    local = torch.nn.functional.max_pool2d(grid, nms, stride=1, padding=nms // 2)
+    best, index = torch.topk((grid * (grid >= local)).reshape(-1), lines)
+    keep = best >= min_votes
+    return sorted(zip(best[keep].tolist(), index[keep].tolist(), strict=True), key=lambda p: (-p[0], p[1]))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_hough_peaks_from_the_pool_are_the_max_pool_peaks(seed):
+    rng = np.random.default_rng(seed)
+    votes = torch.from_numpy(rng.poisson(2.0, (360, 512)).astype(np.float32))
+    for _ in range(12):  # blobs of votes round a few lines, some of them close together
+        t0, r0 = int(rng.integers(0, 360)), int(rng.integers(20, 490))
+        blob = rng.uniform(20, 120) * np.exp(-0.5 * ((np.arange(-6, 7) / 2.5) ** 2))
+        patch = np.outer(blob, np.exp(-0.5 * ((np.arange(-6, 7) / 1.5) ** 2)))
+        rows = np.arange(t0 - 6, t0 + 7).clip(0, 359)
+        votes[rows.reshape(-1, 1), np.arange(r0 - 6, r0 + 7)] += torch.from_numpy(
+            np.round(patch).astype(np.float32)
+        )
+    lines = V.hough_lines(votes, 480, 640, 8, 9, t(30.0), 15.0)
+    got = sorted(
+        (
+            float(b),
+            round(float(th) * 360 / math.pi) * 512 + round((float(r) / 800.0 + 0.5) * 512 - 0.5),
+        )
+        for b, th, r, ok in zip(lines.votes, lines.theta, lines.rho, lines.valid, strict=True)
+        if ok > 0
+    )
+    expected = _max_pool_peaks(votes, 8, 9, 30.0, 15.0)
+    assert len(expected) >= 4 and sorted(got) == sorted(expected)
 
 
 def _lines(pairs, valid=None) -> V.Lines:
