@@ -49,7 +49,8 @@ def draw_overlay(
     """The annotated view (BGR, for the video) of one frame's result, the dehazed view beside it.
 
     size: the camera's (width, height). dehazing: leave room for the dehazed view (black on a bad
-    frame). profile: (H,) the band's smoothed per-row median grey level (NaN above the band), if known.
+    frame). profile: (H,) the band's smoothed per-row median grey level (NaN above the band); default
+    the one the frame's estimate carries.
     """
     record = result.record
     camera_frame = result.frame
@@ -70,6 +71,7 @@ def draw_overlay(
             if estimate.band_top < height - 1 and right > left:
                 for u in (left, right):
                     cv2.line(view, (u, estimate.band_top), (u, height - 1), BLUE, 1, cv2.LINE_AA)
+                profile = estimate.profile if profile is None else profile
                 if profile is not None:
                     _curve(view, profile, left, right)
         _text(view, advisory_text(record), (10, 24), GREEN, 0.55)

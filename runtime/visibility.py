@@ -78,6 +78,9 @@ class FrameVisibility:
     airlight: float | None
     k_per_m: float | None
     d_vis_m: float | None
+    # (H,) the band's smoothed per-row median grey level the fit used, NaN above the band; None from
+    # a model without that output. For the screen.
+    profile: np.ndarray | None = None
 
     @property
     def separation_px(self) -> float | None:
@@ -150,7 +153,17 @@ def frame_visibility(
         airlight=float(out["airlight"]) if valid else None,
         k_per_m=float(out["k"]) if fog else None,
         d_vis_m=d_vis if fog and math.isfinite(d_vis) else None,
+        profile=_profile(out.get("profile")),
     )
+
+
+def _profile(values: np.ndarray | None) -> np.ndarray | None:
+    """The graph's profile output (-1 where there is none) with NaN where there is none."""
+    if values is None:
+        return None
+    profile = np.asarray(values, dtype=np.float32).reshape(-1).copy()
+    profile[profile < 0] = np.nan
+    return profile
 
 
 @dataclass(frozen=True)
