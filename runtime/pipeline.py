@@ -216,12 +216,7 @@ class FogPipeline:
             status=status,
             reason=reason,
             fog=bool(tracked.fog) if tracked is not None else False,
-            category=shown.category.value,
-            visibility_m=shown.visibility_m,
-            visibility_at_least_m=shown.visibility_at_least_m,
-            speed_ms=shown.speed_ms,
-            speed_kmh=shown.speed_kmh,
-            braking_distance_m=shown.braking_distance_m,
+            **advisory_fields(shown),
             horizon_row=tracked.horizon_row if tracked is not None else None,
             inflection_row=tracked.inflection_row if tracked is not None else None,
             k=tracked.k_per_m if tracked is not None else None,
@@ -231,6 +226,18 @@ class FogPipeline:
             dropped=int(dropped),
             note=note,
         )
+
+
+def advisory_fields(advisory: Advisory) -> dict:
+    """The fields of a record that show an advisory."""
+    return {
+        "category": advisory.category.value,
+        "visibility_m": advisory.visibility_m,
+        "visibility_at_least_m": advisory.visibility_at_least_m,
+        "speed_ms": advisory.speed_ms,
+        "speed_kmh": advisory.speed_kmh,
+        "braking_distance_m": advisory.braking_distance_m,
+    }
 
 
 def _status(estimate: FrameVisibility, height: int) -> tuple[str, str | None]:

@@ -23,7 +23,7 @@ from fogsight.mobile_stub.app import (
 from fogsight.runtime.advisory import advise
 from fogsight.runtime.camera import DEFAULT_CAMERA, save_camera
 from fogsight.runtime.errors import FogsightError
-from fogsight.runtime.pipeline import FrameRecord, FrameResult
+from fogsight.runtime.pipeline import FrameRecord, FrameResult, advisory_fields
 from fogsight.runtime.sources import FrameSource, SourceFrame
 
 from ..runtime.loop_helpers import RECORD_KEYS, SMALL
@@ -70,12 +70,7 @@ class FakePipeline:
             status=status,
             reason=error,
             fog=visibility is not None,
-            category=shown.category.value,
-            visibility_m=shown.visibility_m,
-            visibility_at_least_m=shown.visibility_at_least_m,
-            speed_ms=shown.speed_ms,
-            speed_kmh=shown.speed_kmh,
-            braking_distance_m=shown.braking_distance_m,
+            **advisory_fields(shown),
             horizon_row=200.0,
             inflection_row=None,
             k=None,

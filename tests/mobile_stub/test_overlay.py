@@ -20,7 +20,7 @@ from fogsight.mobile_stub.overlay import (
 )
 from fogsight.runtime.advisory import advise
 from fogsight.runtime.errors import FogsightError
-from fogsight.runtime.pipeline import FrameRecord, FrameResult
+from fogsight.runtime.pipeline import FrameRecord, FrameResult, advisory_fields
 from fogsight.runtime.visibility import FrameVisibility, VisibilityTracker
 
 from ..runtime.loop_helpers import SMALL
@@ -35,12 +35,7 @@ def record_of(advisory, status="ok", reason=None, frame=0) -> FrameRecord:
         status=status,
         reason=reason,
         fog=advisory.speed_ms is not None,
-        category=advisory.category.value,
-        visibility_m=advisory.visibility_m,
-        visibility_at_least_m=advisory.visibility_at_least_m,
-        speed_ms=advisory.speed_ms,
-        speed_kmh=advisory.speed_kmh,
-        braking_distance_m=advisory.braking_distance_m,
+        **advisory_fields(advisory),
         horizon_row=None,
         inflection_row=None,
         k=None,
