@@ -41,6 +41,12 @@ _OUTPUTS = {
     "fog": {"shape": [], "dtype": "bool", "units": "valid and v_i > v_h"},
     "k": {**_SCALAR, "units": "1/m, extinction coefficient 2(v_i − v_h)/λ (0 without fog)"},
     "d_vis": {**_SCALAR, "units": "m, meteorological visibility 3/k (+inf without fog)"},
+    "profile": {
+        "shape": ["height"],
+        "dtype": "float32",
+        "units": "grey levels, the band's smoothed monotone per-row median searched for the inflection"
+        " point; -1 above the band's top and on every row without a band (never NaN)",
+    },
 }
 
 

@@ -28,8 +28,9 @@ The steps:
    (`grow_region` grows it, one `scan` over the rows; the graph only needs its band, which is the
    band of the conditions: no growing);
 6. `widest_band`: the widest vertical band crossing the region from bottom to top;
-7. `band_profile`, `monotone_profile`, `inflection`: the band's per-row median, smoothed monotone,
-   the maxima of its derivative, a Koschmieder fit per maximum, the best fit's row v_i;
+7. `band_profile`, `monotone_profile`, `inflection`: the band's per-row median, smoothed monotone
+   (an output, `profile`, for the display), the maxima of its derivative, a Koschmieder fit (to the
+   medians) per maximum, the best fit's row v_i;
 8. `visibility_from_rows`: fog flag, k and d_vis with θ taken from the horizon row.
 """
 
@@ -48,8 +49,6 @@ EPS = 1e-6
 BIG = 1e6
 # BT.601 luma weights, ×1000 (those of fogsight.model.dehaze.luma_permille).
 _LUMA_PERMILLE = (299.0, 587.0, 114.0)
-# Steps of the running extrema (`running_max_down`): 2^14 covers the exporter's largest frame side.
-_PREFIX_STEPS = 14
 
 
 class Edges(NamedTuple):
@@ -57,6 +56,8 @@ class Edges(NamedTuple):
     gx: torch.Tensor  # (H, W) horizontal derivative, grey levels per pixel
     gy: torch.Tensor  # (H, W) vertical derivative (positive downwards), grey levels per pixel
     squared_magnitude: torch.Tensor  # (H, W) gx² + gy², (grey levels per pixel)²
+    # (H, W) bool: the gradient within 22.5° of the vertical (None: `blocking_edges` computes it)
+    vertical: torch.Tensor | None = None
 
 
 class Lines(NamedTuple):
@@ -85,6 +86,7 @@ class Inflection(NamedTuple):
     road: torch.Tensor  # () fitted intrinsic road luminance R, grey levels
     airlight: torch.Tensor  # () fitted A∞, grey levels
     found: torch.Tensor  # () 1.0 when a candidate below the horizon was fitted
+    curve: torch.Tensor  # (H,) the smoothed monotone profile the candidates were taken from
 
 
 # -- 1. grey --------------------------------------------------------------------------------------
@@ -213,18 +215,26 @@ def _shifted(x: torch.Tensor, dv: int, du: int) -> torch.Tensor:
     return F.pad(x, (-du, du, -dv, dv))
 
 
-def non_maximum_suppression(gx: torch.Tensor, gy: torch.Tensor, magnitude: torch.Tensor) -> torch.Tensor:
+def non_maximum_suppression(
+    gx: torch.Tensor, gy: torch.Tensor, magnitude: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Canny's thinning: keep a pixel whose magnitude is a maximum along its gradient direction.
 
     The direction is quantised to 0°, 45°, 90°, 135° by comparing |gy| with tan(22.5°)·|gx| and
     tan(67.5°)·|gx| (no atan); a pixel survives when its magnitude is > the neighbour behind it and
     ≥ the one ahead (one pixel of a plateau survives).
 
+    Per direction d one float comparison does both tests: G[x] = M[x] > M[x − d] is the test behind,
+    and the test ahead, M[x] ≥ M[x + d], is ¬G[x + d] (a shift of the boolean G, padded with False:
+    outside the frame M ≥ 0 is always ≥ the zero border). One float Pad and comparison per
+    direction instead of two of each.
+
     Args:
-        gx, gy: (H, W); magnitude: (H, W) the gradient magnitude or any increasing function of it
-            (`canny_deriche` passes the squared magnitude: no square root).
+        gx, gy: (H, W); magnitude: (H, W) the gradient magnitude or any increasing function of it,
+            ≥ 0 (`canny_deriche` passes the squared magnitude: no square root).
     Returns:
-        (H, W) bool, True where the pixel is a directional maximum.
+        keep (H, W) bool, True where the pixel is a directional maximum; vertical (H, W) bool, the
+        pixels whose gradient is within 22.5° of the vertical (|gy| ≥ tan 67.5°·|gx|).
     """
     # |gy| ≤ tan 22.5°·|gx| and |gy| ≥ tan 67.5°·|gx| on the squares (no absolute values).
     gxx, gyy = gx * gx, gy * gy
@@ -233,18 +243,18 @@ def non_maximum_suppression(gx: torch.Tensor, gy: torch.Tensor, magnitude: torch
     diagonal = ~(horizontal | vertical)
     same_sign = (gx * gy) > 0  # gradient towards (+u, +v): the ↘ diagonal
     pairs = (
-        (horizontal, (0, -1), (0, 1)),
-        (vertical, (-1, 0), (1, 0)),
-        (diagonal & same_sign, (-1, -1), (1, 1)),
-        (diagonal & ~same_sign, (-1, 1), (1, -1)),
+        (horizontal, (0, 1)),
+        (vertical, (1, 0)),
+        (diagonal & same_sign, (1, 1)),
+        (diagonal & ~same_sign, (1, -1)),
     )
     keep = None
-    for sector, behind, ahead in pairs:
-        is_max = (
-            sector & (magnitude > _shifted(magnitude, *behind)) & (magnitude >= _shifted(magnitude, *ahead))
-        )
+    for sector, (dv, du) in pairs:
+        above_behind = magnitude > _shifted(magnitude, -dv, -du)  # M[x] > M[x − d]
+        below_ahead = _shifted(above_behind, dv, du)  # M[x + d] > M[x]
+        is_max = sector & above_behind & ~below_ahead
         keep = is_max if keep is None else keep | is_max
-    return keep
+    return keep, vertical
 
 
 def hysteresis(strong: torch.Tensor, weak: torch.Tensor, rounds: int) -> torch.Tensor:
@@ -280,10 +290,10 @@ def canny_deriche(
     gx, gy = deriche_gradient(grey, alpha)
     # The squared magnitude throughout: the thinning and the thresholds only compare magnitudes.
     squared = gx * gx + gy * gy
-    thin = non_maximum_suppression(gx, gy, squared)
+    thin, vertical = non_maximum_suppression(gx, gy, squared)
     strong = (thin & (squared > high * high)).to(grey.dtype)
     weak = (thin & (squared > low * low)).to(grey.dtype)
-    return Edges(hysteresis(strong, weak, rounds), gx, gy, squared)
+    return Edges(hysteresis(strong, weak, rounds), gx, gy, squared, vertical)
 
 
 # -- 3. lines -------------------------------------------------------------------------------------
@@ -476,26 +486,6 @@ _BLOCK = 8
 # -- 4. vanishing point ---------------------------------------------------------------------------
 
 
-def _pairs(m: int) -> tuple[list[int], list[int]]:
-    first = [i for i in range(m) for j in range(i + 1, m)]
-    second = [j for i in range(m) for j in range(i + 1, m)]
-    return first, second
-
-
-def _intersections(lines: Lines, first: list[int], second: list[int], min_angle: float):
-    """(P,) x, y of the pairs' intersections and (P,) 1.0 where both lines are valid and not parallel."""
-    i = torch.tensor(first, dtype=torch.int64, device=lines.theta.device)
-    j = torch.tensor(second, dtype=torch.int64, device=lines.theta.device)
-    ci, si, ri = torch.cos(lines.theta[i]), torch.sin(lines.theta[i]), lines.rho[i]
-    cj, sj, rj = torch.cos(lines.theta[j]), torch.sin(lines.theta[j]), lines.rho[j]
-    det = ci * sj - si * cj  # sin(θj − θi)
-    ok = (det.abs() >= math.sin(min_angle)).to(det.dtype) * lines.valid[i] * lines.valid[j]
-    safe = det + (1.0 - ok)  # 1 where the pair is not used
-    x = (ri * sj - rj * si) / safe * ok
-    y = (ci * rj - cj * ri) / safe * ok
-    return x, y, ok, i, j
-
-
 def vanishing_point(
     lines: Lines,
     height: int,
@@ -512,6 +502,9 @@ def vanishing_point(
     the vanishing point is the centroid of the pairwise intersections of that set's lines. An
     intersection outside the rows [row_min, row_max] (where the horizon can be) is not a candidate.
 
+    The pairs are the entries i < j of an (m, m) grid, flattened row-major (the order of the pairs
+    (0, 1), (0, 2), …, (1, 2), …: the same first on a tie): outer products, no per-pair gathers.
+
     Args:
         lines: m lines from `hough_lines`.
         radius: () r, pixels.
@@ -520,25 +513,32 @@ def vanishing_point(
         VanishingPoint in pixel coordinates (score 0 and the frame centre when no pair qualifies).
     """
     m = lines.theta.shape[0]
-    first, second = _pairs(m)
-    x, y, ok, _, _ = _intersections(lines, first, second, math.radians(min_pair_angle_deg))
+    cos, sin, rho, valid = torch.cos(lines.theta), torch.sin(lines.theta), lines.rho, lines.valid
+    index = torch.arange(m, device=cos.device)
+    upper = (index.reshape(-1, 1) < index.reshape(1, -1)).to(cos.dtype)  # (m, m) pairs i < j
+
+    def outer(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:  # (m,), (m,) → (m, m) a_i·b_j
+        return a.reshape(-1, 1) * b.reshape(1, -1)
+
+    det = outer(cos, sin) - outer(sin, cos)  # sin(θj − θi)
+    ok = (det.abs() >= math.sin(math.radians(min_pair_angle_deg))).to(det.dtype) * upper * outer(valid, valid)
+    safe = det + (1.0 - ok)  # 1 where the pair is not used
+    x = ((outer(rho, sin) - outer(sin, rho)) / safe * ok).reshape(-1)  # (m·m,)
+    y = ((outer(cos, rho) - outer(rho, cos)) / safe * ok).reshape(-1)
     row = y + (height - 1) * 0.5
-    inside = ((row >= row_min) & (row <= row_max)).to(x.dtype)
-    ok = ok * inside
-    cos, sin = torch.cos(lines.theta), torch.sin(lines.theta)
-    # (P, m) distance of every line from every intersection.
-    distance = (x.reshape(-1, 1) * cos.reshape(1, -1) + y.reshape(-1, 1) * sin.reshape(1, -1)) - lines.rho
-    members = (distance.abs() <= radius).to(x.dtype) * lines.valid.reshape(1, -1) * ok.reshape(-1, 1)
+    ok = ok.reshape(-1) * ((row >= row_min) & (row <= row_max)).to(x.dtype)
+    # (m·m, m) distance of every line from every intersection.
+    distance = x.reshape(-1, 1) * cos.reshape(1, -1) + y.reshape(-1, 1) * sin.reshape(1, -1) - rho
+    members = (distance.abs() <= radius).to(x.dtype) * valid.reshape(1, -1) * ok.reshape(-1, 1)
     count = members.sum(dim=1)
     best = torch.argmax(count)
     chosen = members.index_select(0, best.reshape(1)).reshape(m)  # (m,) the consensus set
-    i = torch.tensor(first, dtype=torch.int64, device=x.device)
-    j = torch.tensor(second, dtype=torch.int64, device=x.device)
-    weight = ok * chosen[i] * chosen[j]
+    weight = ok * outer(chosen, chosen).reshape(-1)
     total = weight.sum()
     scale = 1.0 / total.clamp_min(1.0)
-    u = (x * weight).sum() * scale + (width - 1) * 0.5
-    v = (y * weight).sum() * scale + (height - 1) * 0.5
+    centre = (torch.stack([x, y]) * weight).sum(dim=1) * scale  # (2,) mean intersection
+    u = centre[0] + (width - 1) * 0.5
+    v = centre[1] + (height - 1) * 0.5
     score = count.max() * (total > 0).to(x.dtype)
     return VanishingPoint(u, v, score)
 
@@ -558,21 +558,21 @@ def blocking_edges(edges: Edges, fog_slope: torch.Tensor) -> torch.Tensor:
     object outlines, the vehicle's shadow (darker above) and any steeper step still block.
 
     Args:
-        edges: Edges of the frame; fog_slope: () grey levels per pixel.
+        edges: Edges of the frame (its `vertical` sector is reused when present);
+        fog_slope: () grey levels per pixel.
     Returns:
-        (H, W) float 0/1.
+        (H, W) bool, True where an edge pixel blocks.
     """
-    fog_like = (
-        (edges.gy.abs() >= 2.41421356 * edges.gx.abs())
-        & (edges.gy < 0)
-        & (edges.squared_magnitude < fog_slope * fog_slope)
-    )
-    return edges.edges * (1.0 - fog_like.to(edges.edges.dtype))
+    vertical = edges.vertical
+    if vertical is None:  # Edges built without the thinning (tests): the same sector test
+        vertical = edges.gy * edges.gy >= 5.82842712 * (edges.gx * edges.gx)
+    fog_like = vertical & (edges.gy < 0) & (edges.squared_magnitude < fog_slope * fog_slope)
+    return (edges.edges > 0.5) & ~fog_like
 
 
 def growth_conditions(
     grey: torch.Tensor,
-    edges: torch.Tensor,
+    blocking: torch.Tensor,
     seed_u: torch.Tensor,
     seed_half_width: torch.Tensor,
     seed_rows: int,
@@ -581,14 +581,14 @@ def growth_conditions(
 ) -> torch.Tensor:
     """Where a pixel may join the region (when one of the 3 pixels below it is in the region).
 
-    C[v, u] = 1 when (v, u) is not an edge, |I(v, u) − I_seed| < seed_tolerance and
+    C[v, u] = 1 when (v, u) is not a blocking edge, |I(v, u) − I_seed| < seed_tolerance and
     |I(v, u) − I(v + 1, u)| < step_tolerance (similar to the pixel below). The seed is the bottom of
     the road: the columns |u − seed_u| ≤ seed_half_width of the last row, whose conditions are kept
     only there (the row below the frame counts as inside the region); I_seed is the mean grey level
     of the seed columns over the last seed_rows rows.
 
     Args:
-        grey: (H, W) grey levels; edges: (H, W) float 0/1.
+        grey: (H, W) grey levels; blocking: (H, W) bool, the edge pixels that block (`blocking_edges`).
         seed_u, seed_half_width: () columns, pixels.
     Returns:
         (H, W) float 0/1.
@@ -598,12 +598,15 @@ def growth_conditions(
     window = ((columns - seed_u).abs() <= seed_half_width.clamp_min(0.0)).to(grey.dtype)  # (W,)
     bottom = grey[height - seed_rows :]
     seed = (bottom * window).sum() / (window.sum() * seed_rows).clamp_min(1.0)
-    below = torch.cat([grey[1:], grey[height - 1 :]], dim=0)  # the last row compares with itself
-    similar = ((below - grey).abs() < step_tolerance) & ((grey - seed).abs() < seed_tolerance)
     rows = torch.arange(height, device=grey.device).reshape(-1, 1)
-    start = (rows < height - 1) | (window > 0.5).reshape(1, -1)  # the seed columns on the last row
+    last = rows == height - 1  # (H, 1)
+    # I(v + 1) − I(v) from one Pad (the row below the frame reads 0): the last row's step test is
+    # replaced by True (it compares with itself), the same as a replicated last row.
+    step = _shifted(grey, 1, 0) - grey
+    similar = ((step.abs() < step_tolerance) | last) & ((grey - seed).abs() < seed_tolerance)
+    start = ~last | (window > 0.5).reshape(1, -1)  # the seed columns on the last row
     # Boolean masks (cheaper than float products over the frame), one cast at the end.
-    return (similar & start & (edges < 0.5)).to(grey.dtype)
+    return (similar & start & ~blocking).to(grey.dtype)
 
 
 def grow_region(conditions: torch.Tensor) -> torch.Tensor:
@@ -678,7 +681,7 @@ def band_profile(grey: torch.Tensor, band: Band, max_width: int) -> torch.Tensor
 
     The columns go into max_width fixed slots; the unused slots are filled with −BIG below and +BIG
     above so that the middle slot is the median of the used columns (the lower median for an even
-    count): then one topk with a fixed k.
+    count): then one unsorted topk with a fixed k and a min.
 
     Args:
         grey: (H, W); band: from `widest_band`.
@@ -696,21 +699,38 @@ def band_profile(grey: torch.Tensor, band: Band, max_width: int) -> torch.Tensor
     values = grey.index_select(1, column)  # (H, max_width)
     values = values * used + BIG * (1.0 - used - below) - BIG * below
     k = max_width - (max_width - 1) // 2
-    return torch.topk(values, k, dim=1).values[:, k - 1]
+    # The k-th largest is the least of the k largest: an unsorted top-k (faster in onnxruntime) and a min.
+    return torch.topk(values, k, dim=1, sorted=False).values.amin(dim=1)
 
 
-def _shift_rows(x: torch.Tensor, offset: int, fill: torch.Tensor) -> torch.Tensor:
-    """y[v] = x[v − offset] (fill where v − offset < 0) for offset > 0; (H,) → (H,)."""
-    length = x.shape[0]
-    return torch.cat([fill.expand(offset), x], dim=0)[:length] if offset > 0 else x
+# Rows per block of the running extrema (`running_max_down`).
+_PREFIX_BLOCK = 16
 
 
 def running_max_down(x: torch.Tensor) -> torch.Tensor:
-    """y[v] = max over v' ≤ v of x[v'] by doubling (log₂ H steps of shift and max). (H,) → (H,)."""
-    fill = x.new_full((1,), -BIG)
-    for i in range(_PREFIX_STEPS):
-        x = torch.maximum(x, _shift_rows(x, 1 << i, fill))
-    return x
+    """y[..., v] = max over v' ≤ v of x[..., v'], along the last axis of x (..., H) → (..., H).
+
+    Blocked, in a fixed number of graph nodes whatever H: the rows are cut into blocks of
+    _PREFIX_BLOCK (the last one padded with −BIG); inside a block the running maximum is one masked
+    (…, B, n, n) max, across blocks the maximum of all earlier blocks one masked (…, B, B) max.
+    (A doubling scheme needs log₂ H shift-and-max steps: ~3 ONNX nodes each, the node count of
+    this tail's per-node overhead.) Masked entries get −BIG added, so the maxima are exact.
+    """
+    n = _PREFIX_BLOCK
+    lead = x.shape[:-1]
+    length = x.shape[-1]
+    blocks = (length + n - 1) // n
+    padded = F.pad(x, (0, blocks * n - length), value=-BIG).reshape(*lead, blocks, n)
+    inner = torch.arange(n, device=x.device)
+    # later[i, j] = −BIG where j > i: entry j does not precede entry i.
+    later = (inner.reshape(1, -1) > inner.reshape(-1, 1)).to(x.dtype) * -BIG  # (n, n)
+    within = (padded.unsqueeze(-2) + later).amax(dim=-1)  # (…, B, n)
+    block = torch.arange(blocks, device=x.device)
+    # not_before[b, c] = −BIG where c ≥ b: block c is not an earlier block of b.
+    not_before = (block.reshape(1, -1) >= block.reshape(-1, 1)).to(x.dtype) * -BIG  # (B, B)
+    earlier = (padded.amax(dim=-1).unsqueeze(-2) + not_before).amax(dim=-1)  # (…, B), −BIG for b = 0
+    out = torch.maximum(within, earlier.unsqueeze(-1)).reshape(*lead, blocks * n)
+    return out[..., :length]
 
 
 def smooth_rows(x: torch.Tensor, sigma: float) -> torch.Tensor:
@@ -739,39 +759,63 @@ def monotone_profile(profile: torch.Tensor, top: torch.Tensor, sigma: float) -> 
     above = (rows < top).to(profile.dtype)
     at_top = profile.index_select(0, top.clamp(0, height - 1).reshape(1))
     curve = smooth_rows(profile * (1.0 - above) + at_top * above, sigma)
-    majorant = running_max_down(curve.flip(0)).flip(0)
-    minorant = -running_max_down(-curve)
+    # Both running extrema in one pass: the majorant is the running max of the reversed curve, the
+    # minorant minus the running max of −curve.
+    both = running_max_down(torch.stack([curve.flip(0), -curve]))  # (2, H)
+    majorant, minorant = both[0].flip(0), -both[1]
     return smooth_rows(0.5 * (majorant + minorant), sigma)
 
 
-def koschmieder_fit(
-    profile: torch.Tensor, weight: torch.Tensor, rows: torch.Tensor, v_h: torch.Tensor, v_c: torch.Tensor
-):
+class FitRows(NamedTuple):
+    """The candidate-independent terms of the Koschmieder fits of one profile (`fit_rows`)."""
+
+    rate: torch.Tensor  # (H,) −2/(v − v_h) below the horizon, 0 above: e = exp(rate·(v_c − v_h))
+    below: torch.Tensor  # (H,) 1.0 below the horizon
+    weight: torch.Tensor  # (H,) rows used (0/1)
+    mean_weight: torch.Tensor  # (H,) weight / n: a product with it is a weighted mean
+    centred: torch.Tensor  # (H,) I − Ī (weighted mean Ī)
+    mean: torch.Tensor  # () Ī
+    v_h: torch.Tensor  # () horizon row
+
+
+def fit_rows(profile: torch.Tensor, weight: torch.Tensor, rows: torch.Tensor, v_h: torch.Tensor) -> FitRows:
+    """What every `koschmieder_fit` of this profile shares, computed once (not once per call).
+
+    Args:
+        profile: (H,) grey levels; weight: (H,) rows used (0/1); rows: (H,) float row indices;
+        v_h: () horizon row.
+    """
+    gap = rows - v_h
+    below = (gap > 0).to(profile.dtype)
+    rate = -2.0 / (gap * below + (1.0 - below)) * below
+    mean_weight = weight / weight.sum().clamp_min(1.0)
+    mean = (profile * mean_weight).sum()
+    return FitRows(rate, below, weight, mean_weight, profile - mean, mean, v_h)
+
+
+def koschmieder_fit(rows: FitRows, v_c: torch.Tensor):
     """Least-squares fit of (K) along the rows, with the inflection at v_c.
 
     With d(v) = λ/(v − v_h) and k = 2(v_c − v_h)/λ, e^(−kd) = exp(−2(v_c − v_h)/(v − v_h)) for v > v_h
     and 0 above the horizon (λ cancels). (K) is then I = A∞ + (R − A∞)·e, linear in (A∞, R − A∞):
-    the 2×2 normal equations are solved in closed form.
+    the weighted least squares line of I on e, centred (no cancellation of raw moments). Weighted
+    sums are products and row sums (onnxruntime's MatMul with a vector is several times slower).
 
     Args:
-        profile: (H,) grey levels; weight: (H,) rows used (0/1); rows: (H,) float row indices.
-        v_h: () horizon row; v_c: (C,) candidate inflection rows.
+        rows: from `fit_rows`; v_c: (C,) candidate inflection rows.
     Returns:
         error (C,) mean squared residual, road R (C,), airlight A∞ (C,).
     """
-    gap = (rows - v_h).reshape(1, -1)  # (1, H)
-    below = (gap > 0).to(profile.dtype)
-    span = (v_c - v_h).clamp_min(EPS).reshape(-1, 1)  # (C, 1)
-    e = torch.exp(-2.0 * span / (gap * below + (1.0 - below))) * below  # (C, H)
-    w = weight.reshape(1, -1)
-    n = w.sum().clamp_min(1.0)
-    mean_e = (w * e).sum(dim=1, keepdim=True) / n
-    mean_i = (w * profile.reshape(1, -1)).sum(dim=1, keepdim=True) / n
-    de, di = e - mean_e, profile.reshape(1, -1) - mean_i
-    slope = (w * de * di).sum(dim=1, keepdim=True) / ((w * de * de).sum(dim=1, keepdim=True) + EPS)
-    airlight = mean_i - slope * mean_e
-    residual = di - slope * de
-    error = (w * residual * residual).sum(dim=1) / n
+    span = (v_c - rows.v_h).clamp_min(EPS).reshape(-1, 1)  # (C, 1)
+    e = torch.exp(span * rows.rate) * rows.below  # (C, H)
+    mean_e = (e * rows.mean_weight).sum(dim=1, keepdim=True)  # (C, 1)
+    de = e - mean_e
+    slope = (de * (rows.weight * rows.centred)).sum(dim=1, keepdim=True) / (
+        (de * de * rows.weight).sum(dim=1, keepdim=True) + EPS
+    )  # (C, 1)
+    airlight = rows.mean - slope * mean_e
+    residual = rows.centred - slope * de
+    error = (residual * residual * rows.mean_weight).sum(dim=1)
     return error, (airlight + slope).reshape(-1), airlight.reshape(-1)
 
 
@@ -802,48 +846,51 @@ def inflection(
         min_contrast: () least A∞ − R of a kept fit, grey levels.
         refine_span, refine_steps: the sub-pixel search, rows and grid points (odd, ≥ 3).
     Returns:
-        Inflection.
+        Inflection (its `curve` is the monotone profile the candidates come from).
     """
     height = profile.shape[0]
-    rows = torch.arange(height, dtype=profile.dtype, device=profile.device)
+    dtype = profile.dtype
+    rows = torch.arange(height, dtype=dtype, device=profile.device)
     mono = monotone_profile(profile, band.top, sigma)
-    fill = mono.new_zeros(1)
-    ahead = torch.cat([mono[1:], mono[height - 1 :]])  # I(v + 1)
-    behind = torch.cat([mono[:1], mono[: height - 1]])  # I(v − 1)
-    slope = 0.5 * (behind - ahead)  # −dI/dv ≥ 0
-    next_slope = torch.cat([slope[1:], fill])
-    prev_slope = torch.cat([fill, slope[: height - 1]])
-    inside = ((rows > band.top.to(profile.dtype) + 1) & (rows < height - 2)).to(profile.dtype)
-    peak = (slope > prev_slope) & (slope >= next_slope) & (slope >= min_slope) & (rows > v_h)
-    score = slope * peak.to(profile.dtype) * inside * band.found - (1.0 - band.found)
+    # −dI/dv by central differences (one-sided at the ends) and its two neighbours, from one
+    # replicate-padded copy of the curve: pad[v] = I(v − 2).
+    pad = F.pad(mono.reshape(1, 1, -1), (2, 2), mode="replicate").reshape(-1)  # (H + 4,)
+    slopes = 0.5 * (pad[:-2] - pad[2:])  # (H + 2,): −dI/dv at v − 1 … v = H, replicated ends
+    slope, prev_slope, next_slope = slopes[1:-1], slopes[:-2], slopes[2:]
+    top = band.top.to(dtype)
+    # The end rows are never peaks (rows < H − 2), so their neighbours' values do not matter.
+    peak = (
+        (slope > prev_slope)
+        & (slope >= next_slope)
+        & (slope >= min_slope)
+        & (rows > v_h)
+        & (rows > top + 1)
+        & (rows < height - 2)
+    )
+    score = slope * (peak.to(dtype) * band.found) - (1.0 - band.found)
     best_slope, index = torch.topk(score, candidates)
-    v_c = index.to(profile.dtype)
-    usable = (best_slope > 0).to(profile.dtype)
-    weight = (rows >= band.top.to(profile.dtype)).to(profile.dtype)
-    error, road, airlight = koschmieder_fit(profile, weight, rows, v_h, v_c)
-    usable = usable * (airlight - road >= min_contrast).to(profile.dtype)
+    fit = fit_rows(profile, (rows >= top).to(dtype), rows, v_h)
+    error, road, airlight = koschmieder_fit(fit, index.to(dtype))
+    usable = ((best_slope > 0) & (airlight - road >= min_contrast)).to(dtype)
     pick = torch.argmin(error + BIG * (1.0 - usable))
     found = usable.max()
-    row = index.index_select(0, pick.reshape(1)).reshape(()).to(profile.dtype)
+    row = index.index_select(0, pick.reshape(1)).to(dtype)  # (1,)
     # Sub-pixel: the fit error on a grid of rows around the chosen maximum, then the vertex of the
     # parabola through the grid's least error and its two neighbours.
     offsets = torch.linspace(-refine_span, refine_span, refine_steps, device=profile.device)
     spacing = 2.0 * refine_span / (refine_steps - 1)
-    grid_error, _, _ = koschmieder_fit(profile, weight, rows, v_h, row + offsets)
-    at = torch.argmin(grid_error[1:-1]) + 1
-    e0 = grid_error.index_select(0, at.reshape(1) - 1)
-    e1 = grid_error.index_select(0, at.reshape(1))
-    e2 = grid_error.index_select(0, at.reshape(1) + 1)
+    grid_error, _, _ = koschmieder_fit(fit, row + offsets)
+    at = torch.argmin(grid_error[1:-1]).reshape(1)  # (1,) index of the least error, minus one
+    e0, e1, e2 = (grid_error.index_select(0, at + i) for i in range(3))
     curvature = e0 - 2.0 * e1 + e2
-    positive = (curvature > EPS).to(profile.dtype)
+    positive = (curvature > EPS).to(dtype)
     delta = (0.5 * (e0 - e2) / (curvature * positive + (1.0 - positive)) * positive).clamp(-1.0, 1.0)
-    v_best = (row + offsets.index_select(0, at.reshape(1)) + delta * spacing).reshape(())
-    error, road, airlight = koschmieder_fit(profile, weight, rows, v_h, v_best.reshape(1))
-    v_i = v_best * found
-    pick_error = error.reshape(()) * found
-    pick_road = road.reshape(()) * found
-    pick_air = airlight.reshape(()) * found
-    return Inflection(v_i, pick_error, pick_road, pick_air, found)
+    v_best = row + offsets.index_select(0, at + 1) + delta * spacing  # (1,)
+    error, road, airlight = koschmieder_fit(fit, v_best)
+    # One product scales the four outputs: v_i, error, R, A∞ are 0 when nothing was found.
+    picked = torch.cat([v_best, error, road, airlight]) * found
+    v_i, pick_error, pick_road, pick_air = picked.unbind(0)
+    return Inflection(v_i, pick_error, pick_road, pick_air, found, mono)
 
 
 # -- 8. visibility --------------------------------------------------------------------------------
@@ -875,8 +922,8 @@ def visibility_from_rows(
     on = fog.to(v_i.dtype)
     lam = lambda_from_horizon(v_h, focal_px, cy, mount_height_m)
     k = 2.0 * gap * on / lam.clamp_min(EPS)
-    d_vis = 1.5 * lam / (gap * on + (1.0 - on)) * on + (1.0 - on) * BIG
-    d_vis = torch.where(fog, d_vis, torch.full_like(d_vis, math.inf))
+    # The guarded quotient is only kept where there is fog (the where takes +∞ elsewhere).
+    d_vis = torch.where(fog, 1.5 * lam / (gap * on + (1.0 - on)), torch.full_like(gap, math.inf))
     return fog, k, d_vis
 
 
@@ -919,6 +966,13 @@ class Hyper(NamedTuple):
 
 
 class VisibilityResult(NamedTuple):
+    """The per-frame estimate; the exported graph's outputs, by these names and in this order.
+
+    All scalars are () float32 unless noted; `profile` is (H,) float32, last: the band's smoothed
+    monotone per-row median grey level (the curve searched for the inflection point, for display),
+    −1.0 on the rows above the band's top and on every row when there is no band.
+    """
+
     v_h: torch.Tensor  # () horizon row used: the vanishing point's, else the calibrated one, px
     vp_score: torch.Tensor  # () lines in the vanishing point's consensus set
     vanishing_point: torch.Tensor  # (2,) u, v of the vanishing point, px (the frame centre if none)
@@ -932,6 +986,10 @@ class VisibilityResult(NamedTuple):
     fog: torch.Tensor  # () bool
     k: torch.Tensor  # () extinction coefficient, 1/m (0 without fog)
     d_vis: torch.Tensor  # () meteorological visibility 3/k, m (+∞ without fog)
+    # (H,) the band's per-row median grey level, smoothed and made monotone (`monotone_profile`):
+    # the curve whose steepest rows are the inflection candidates; −1.0 on the rows above the band's
+    # top and on every row when there is no band (always finite, no NaN).
+    profile: torch.Tensor
 
 
 def estimate_visibility(
@@ -988,9 +1046,13 @@ def estimate_visibility(
     # The band of the grown region is the band of its conditions (see `widest_band`): no growing.
     band = widest_band(conditions, h.band_slack)
     profile = band_profile(grey, band, h.band_width)
+    has_band = band.found
     found = band.found * (band.top.to(torch.float32) < v_h - h.above_horizon).to(torch.float32)
     band = band._replace(found=found)
     knee = inflection(profile, band, v_h, h.candidates, h.profile_sigma, t(h.min_slope), t(h.min_contrast))
+    # The drawn curve: the band's rows of any band (also one that stays below the horizon), −1 elsewhere.
+    on_band = (torch.arange(height, device=frame.device) >= band.top).to(torch.float32) * has_band
+    curve = knee.curve * on_band - (1.0 - on_band)
     valid = knee.found * found
     fog, k, d_vis = visibility_from_rows(knee.row, v_h, focal_px, cy, mount_height_m, valid)
     return VisibilityResult(
@@ -1007,4 +1069,5 @@ def estimate_visibility(
         fog=fog,
         k=k,
         d_vis=d_vis,
+        profile=curve,
     )

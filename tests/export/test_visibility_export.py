@@ -107,6 +107,27 @@ def test_generated_frames_torch_and_ort_agree_on_every_output(session, torch_gra
             else:
                 np.testing.assert_allclose(a, b, rtol=1e-4, atol=2e-3, err_msg=where)
                 assert not np.isnan(a).any(), where
+        _check_profile(dict(zip(VISIBILITY_OUTPUTS, ort_out, strict=True)), frame, f"{name} {size}")
+
+
+def _check_profile(out, frame, where):
+    """The profile output: one finite value a row, −1 exactly above the band's top (every row without
+    a band), on the band's rows a non-increasing curve within the grey levels of the band."""
+    profile = out["profile"]
+    height = frame.shape[0]
+    assert profile.shape == (height,) and profile.dtype == np.float32, where
+    assert np.isfinite(profile).all(), where
+    top = int(out["band_top"])
+    on_band = np.arange(height) >= top
+    left, right = (int(x) for x in out["band"])
+    if right < left or not (profile[on_band] >= 0).all():  # no band: nothing to draw
+        assert (profile == -1.0).all(), where
+        return
+    assert (profile[~on_band] == -1.0).all(), where
+    curve = profile[on_band]
+    assert (np.diff(curve) <= 1e-3).all(), where  # non-increasing downwards (brighter at the horizon)
+    grey = frame[top:, left : right + 1].astype(np.float32) @ np.float32([0.299, 0.587, 0.114])
+    assert grey.min() - 1e-3 <= curve.min() and curve.max() <= grey.max() + 1e-3, where
 
 
 def test_camera_inputs_reach_the_graph(session):
@@ -140,5 +161,7 @@ def test_runtime_reads_the_inputs_and_outputs_the_exporter_writes():
     from fogsight.model.visibility_module import CAMERA_INPUTS as exported_inputs
     from fogsight.runtime import visibility as runtime
 
-    assert tuple(runtime.OUTPUTS) == tuple(VISIBILITY_OUTPUTS)
+    # The runtime requires the outputs it names; `profile`, last, it reads when present.
+    assert tuple(VISIBILITY_OUTPUTS[: len(runtime.OUTPUTS)]) == tuple(runtime.OUTPUTS)
+    assert tuple(VISIBILITY_OUTPUTS[len(runtime.OUTPUTS) :]) == ("profile",)
     assert tuple(runtime.CAMERA_INPUTS) == tuple(exported_inputs)

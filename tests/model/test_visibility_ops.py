@@ -81,6 +81,59 @@ def test_edges_of_a_step_image_are_one_thin_column():
     assert float(V.canny_deriche(weak, 2.0, t(2.0), t(5.0), 8).edges.sum()) == 0
 
 
+def _nms_reference(gx, gy, m):
+    """Canny's thinning written out with numpy: sector by sector, both neighbours compared directly."""
+    gxx, gyy = gx * gx, gy * gy
+    horizontal = gyy <= np.float32(0.17157288) * gxx
+    vertical = gyy >= np.float32(5.82842712) * gxx
+    diagonal = ~(horizontal | vertical)
+    same = gx * gy > 0
+    padded = np.pad(m, 1)
+    height, width = m.shape
+
+    def at(dv, du):
+        return padded[1 + dv : 1 + dv + height, 1 + du : 1 + du + width]
+
+    keep = np.zeros(m.shape, bool)
+    for sector, (dv, du) in (
+        (horizontal, (0, 1)),
+        (vertical, (1, 0)),
+        (diagonal & same, (1, 1)),
+        (diagonal & ~same, (1, -1)),
+    ):
+        keep |= sector & (m > at(-dv, -du)) & (m >= at(dv, du))
+    return keep, vertical
+
+
+def test_thinning_matches_the_two_neighbour_reference():
+    rng = np.random.default_rng(4)
+    gx = rng.normal(0, 5, (33, 47)).astype(np.float32)
+    gy = rng.normal(0, 5, (33, 47)).astype(np.float32)
+    gx[10:14, 5:20] = 2.0  # plateaus: exactly one pixel of a run survives per direction
+    gy[10:14, 5:20] = 0.0
+    m = gx * gx + gy * gy
+    keep, vertical = V.non_maximum_suppression(*(torch.from_numpy(a) for a in (gx, gy, m)))
+    expected_keep, expected_vertical = _nms_reference(gx, gy, m)
+    np.testing.assert_array_equal(keep.numpy(), expected_keep)
+    np.testing.assert_array_equal(vertical.numpy(), expected_vertical)
+
+
+@pytest.mark.parametrize("length", [1, 2, 15, 16, 17, 100, 383, 480])
+def test_running_max_is_the_cumulative_maximum(length):
+    x = np.random.default_rng(length).normal(0, 50, (2, length)).astype(np.float32)
+    got = V.running_max_down(torch.from_numpy(x)).numpy()
+    np.testing.assert_array_equal(got, np.maximum.accumulate(x, axis=1))
+    assert V.running_max_down(torch.from_numpy(x[0])).shape == (length,)
+
+
+def test_monotone_profile_is_non_increasing_and_flat_above_the_top():
+    rng = np.random.default_rng(5)
+    profile = torch.from_numpy((200 - np.arange(120) + rng.normal(0, 6, 120)).astype(np.float32))
+    mono = V.monotone_profile(profile, torch.tensor(30), 1.5).numpy()
+    assert (np.diff(mono) <= 1e-4).all()
+    assert np.ptp(mono[:25]) < 1e-3  # the rows above the top repeat the top row
+
+
 def test_hysteresis_keeps_weak_pixels_connected_to_strong_ones():
     scipy_ndimage = pytest.importorskip("scipy.ndimage")
     rng = np.random.default_rng(3)
@@ -253,12 +306,12 @@ def test_growth_conditions_seed_window_edges_and_steps():
     grey[3, 5] = 120.0  # a step from the pixel below
     edges = torch.zeros(10, 20)
     edges[6, 7] = 1.0
-    c = V.growth_conditions(grey, edges, t(10.0), t(3.0), 2, t(200.0), t(12.0))
+    c = V.growth_conditions(grey, edges > 0.5, t(10.0), t(3.0), 2, t(200.0), t(12.0))
     assert c[9].nonzero().reshape(-1).tolist() == list(range(7, 14))  # the seed columns
     assert float(c[6, 7]) == 0.0  # an edge
     assert float(c[3, 5]) == 0.0 and float(c[2, 5]) == 0.0  # 40 levels from the pixel below
     assert float(c[4, 5]) == 1.0 and float(c[5, 5]) == 1.0
-    far = V.growth_conditions(grey, edges, t(10.0), t(3.0), 2, t(30.0), t(50.0))
+    far = V.growth_conditions(grey, edges > 0.5, t(10.0), t(3.0), 2, t(30.0), t(50.0))
     assert float(far[3, 5]) == 0.0 and float(far[4, 5]) == 1.0  # 40 levels from the seed
 
 
