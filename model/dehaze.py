@@ -109,13 +109,14 @@ def luma_permille(levels: torch.Tensor) -> torch.Tensor:
     return _LUMA_PERMILLE[0] * r + _LUMA_PERMILLE[1] * g + _LUMA_PERMILLE[2] * b
 
 
-def min_filter(x: torch.Tensor, size: int, stride: int = 1) -> torch.Tensor:
-    """Grey-scale erosion over a size×size square, optionally only at the pixels of `subsample_grid`.
+def max_filter(x: torch.Tensor, size: int, stride: int = 1) -> torch.Tensor:
+    """Grey-scale dilation over a size×size square, optionally only at the pixels of `subsample_grid`.
 
-    Written as −max_pool2d(−x) with replicate padding: bit-exact against cv2.erode with its default
-    border (replicated border pixels are inside every window that reaches them). Small windows take
-    one 2D pool (faster in onnxruntime), larger ones two separable 1D passes. With stride s > 1 the
-    result is `subsample_grid(min_filter(x, size), s)`, computed without the full-resolution pass.
+    A max pool whose own padding stands for the border: the pool ignores the padded cells, which for a
+    maximum is the same as cv2's replicated border (a replicated pixel is inside every window that
+    reaches it). No Pad node: one full-frame pass fewer than an explicitly padded pool. Small windows
+    take one 2D pool (faster in onnxruntime), larger ones two separable 1D passes. With stride s > 1
+    the result is `subsample_grid(max_filter(x, size), s)`, computed without the full-resolution pass.
 
     Args:
         x: (B, C, H, W).
@@ -125,17 +126,41 @@ def min_filter(x: torch.Tensor, size: int, stride: int = 1) -> torch.Tensor:
         (B, C, H, W), or (B, C, h, w) on the grid.
     """
     r = size // 2
-    # The grid starts (stride − 1) // 2 pixels in: pad that much less at the top and left (a full-frame
-    # slice would cost a copy), or cut it off when it exceeds the padding.
-    lead = r - (stride - 1) // 2
-    neg = -x if lead >= 0 else -x[:, :, -lead:, -lead:]
-    lead = max(lead, 0)
-    if r or lead:
-        neg = F.pad(neg, (lead, r, lead, r), mode="replicate")
+    if stride == 1:
+        if size <= 5:
+            return F.max_pool2d(x, kernel_size=size, stride=1, padding=r)
+        x = F.max_pool2d(x, kernel_size=(1, size), stride=1, padding=(0, r))
+        return F.max_pool2d(x, kernel_size=(size, 1), stride=1, padding=(r, 0))
+    offset = (stride - 1) // 2
+    rows, cols = (x.shape[2] - 1 - offset) // stride + 1, (x.shape[3] - 1 - offset) // stride + 1
+    # The first window starts r − offset pixels before the frame: pad that much (the pool's padding
+    # is symmetric), or cut pixels off when the grid starts further in than r.
+    lead = r - offset
+    if lead < 0:
+        x = x[:, :, -lead:, -lead:]
+        lead = 0
+    # ceil_mode keeps the last windows that run past the bottom and right edges; it can also add one
+    # window too many there, which the final slice drops (on the grid, a few hundred bytes).
     if size <= 5:
-        return -F.max_pool2d(neg, kernel_size=size, stride=stride)
-    neg = F.max_pool2d(neg, kernel_size=(1, size), stride=(1, stride))
-    return -F.max_pool2d(neg, kernel_size=(size, 1), stride=(stride, 1))
+        x = F.max_pool2d(x, kernel_size=size, stride=stride, padding=lead, ceil_mode=True)
+    else:
+        x = F.max_pool2d(x, kernel_size=(1, size), stride=(1, stride), padding=(0, lead), ceil_mode=True)
+        x = F.max_pool2d(x, kernel_size=(size, 1), stride=(stride, 1), padding=(lead, 0), ceil_mode=True)
+    return x[:, :, :rows, :cols]
+
+
+def min_filter(x: torch.Tensor, size: int, stride: int = 1) -> torch.Tensor:
+    """Grey-scale erosion over a size×size square: −max_filter(−x), bit-exact against cv2.erode with its
+    default border. Callers that can produce −x for free (a scale they apply anyway) call `max_filter`.
+
+    Args:
+        x: (B, C, H, W).
+        size: odd window side in pixels.
+        stride: 1, or the subsampling factor of `subsample_grid` to evaluate on.
+    Returns:
+        (B, C, H, W), or (B, C, h, w) on the grid.
+    """
+    return -max_filter(-x, size, stride)
 
 
 def dark_channel(image: torch.Tensor, patch: int) -> torch.Tensor:
@@ -150,24 +175,43 @@ def dark_channel(image: torch.Tensor, patch: int) -> torch.Tensor:
     return min_filter(channel_min(image), patch)
 
 
+def level_histogram(levels: torch.Tensor) -> torch.Tensor:
+    """Counts of the levels 0..255, exact (float32 counts are exact up to 2^24 pixels in one bin).
+
+    onnxruntime's ScatterElements costs about 8 ns per index, so the levels are counted in pairs: the
+    first half of the pixels against the second half in a joint 257 × 257 histogram (half as many
+    indices), whose row and column sums add up to the histogram. A ghost pixel of level 256 makes the
+    count even when it is odd (when it is even, the ghost is the one left over), and its bin is dropped.
+
+    Args:
+        levels: (B, 1, H, W) float holding integers 0..255.
+    Returns:
+        (B, 256) float32 counts.
+    """
+    batch, bins = levels.shape[0], 257
+    ghost = torch.full((batch, 1), bins - 1.0, dtype=levels.dtype, device=levels.device)
+    flat = torch.cat([levels.reshape(batch, -1), ghost], dim=1)
+    half = flat.shape[1] // 2
+    index = (flat[:, :half] * bins + flat[:, half : 2 * half]).to(torch.int64)
+    ones = torch.ones_like(index, dtype=torch.float32)
+    zeros = torch.zeros(batch, bins * bins, dtype=torch.float32, device=levels.device)
+    joint = zeros.scatter_add(1, index, ones).reshape(batch, bins, bins)
+    return (joint.sum(dim=2) + joint.sum(dim=1))[:, : bins - 1]
+
+
 def otsu_threshold(levels: torch.Tensor) -> torch.Tensor:
     """Otsu's threshold T of integer grey levels; "bright" means level > T.
 
     Follows OpenCV's THRESH_OTSU exactly (first maximum of the between-class variance
     q1·q2·(μ1 − μ2)², classes with weight below FLT_EPSILON skipped, T = 0 when no split exists) and
-    is computed in float64 so ties resolve as in OpenCV. The histogram is a scatter_add into 256 bins.
+    is computed in float64 so ties resolve as in OpenCV. The histogram is exact: see `level_histogram`.
 
     Args:
         levels: (B, 1, H, W) float holding integers 0..255.
     Returns:
         (B,) float32 thresholds.
     """
-    batch = levels.shape[0]
-    index = levels.reshape(batch, -1).to(torch.int64)
-    # float32 counts are exact up to 2^24 pixels in one bin, then promoted for the statistics.
-    ones = torch.ones_like(index, dtype=torch.float32)
-    hist = torch.zeros(batch, 256, dtype=torch.float32, device=levels.device).scatter_add(1, index, ones)
-    hist = hist.to(torch.float64)
+    hist = level_histogram(levels).to(torch.float64)
     p = hist / hist.sum(dim=1, keepdim=True)
     bins = torch.arange(256, dtype=torch.float64, device=levels.device)
     q1 = p.cumsum(dim=1)
@@ -183,7 +227,7 @@ def otsu_threshold(levels: torch.Tensor) -> torch.Tensor:
 
 
 def atmospheric_light(
-    image: torch.Tensor, dark: torch.Tensor, bright: torch.Tensor, w_d: torch.Tensor
+    pixels: torch.Tensor, dark: torch.Tensor, bright: torch.Tensor, w_d: torch.Tensor
 ) -> torch.Tensor:
     """Shiau's weighted atmospheric light A = W_b·H(s1, t1) + W_d·H(s2, t2), W_b = 1 − W_d.
 
@@ -192,19 +236,20 @@ def atmospheric_light(
     region's pixel, so A stays finite for uniform frames. Gradients flow to W_d and to the two pixels.
 
     Args:
-        image: (1, 3, H, W) hazy image H.
-        dark: (1, 1, H, W) its dark channel.
+        pixels: (H·W, 3) the hazy image H's pixels in raster order (a view of the camera's HWC frame,
+            so the pixel is read by its flat index: no row/column arithmetic).
+        dark: (1, 1, H, W) its dark channel, in [0, 1].
         bright: (1, 1, H, W) 1.0 in the bright region (grey > T), 0.0 in the dark region.
         w_d: (P,) weight of the dark region.
     Returns:
         (P, 3).
     """
     dark = dark.detach()
-    width = dark.shape[3]
-    # Region membership as an offset above every dark-channel value: bright pixels score at least
-    # `offset` in score_bright, dark-region pixels at least 0 in score_dark, the other region below.
-    offset = dark.amax(dim=(0, 1, 2, 3)).reshape(1) + 1.0
-    marked = bright * offset
+    # Region membership as an offset above every dark-channel value (all in [0, 1]): bright pixels
+    # score at least `offset` in score_bright, dark-region pixels at least 0 in score_dark, the other
+    # region below. A constant rather than the maximum + 1: no full-frame reduction.
+    offset = torch.full((1,), 2.0, dtype=dark.dtype, device=dark.device)
+    marked = bright * 2.0
     # The scores are flattened, not the image or the dark channel: onnxruntime copies a reshaped
     # tensor that has other consumers.
     score_bright, score_dark = (dark + marked).reshape(-1), (dark - marked).reshape(-1)
@@ -212,9 +257,7 @@ def atmospheric_light(
     def brightest_dark_pixel(score: torch.Tensor, floor: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         index = score.argmax(dim=0, keepdim=True)
         present = (score.index_select(0, index) >= floor).to(w_d.dtype)
-        row = torch.div(index, width, rounding_mode="floor")
-        pixel = image.index_select(2, row).index_select(3, index - row * width)
-        return pixel.reshape(3).to(w_d.dtype), present
+        return pixels.index_select(0, index).reshape(3).to(w_d.dtype), present
 
     pixel_bright, has_bright = brightest_dark_pixel(score_bright, offset)
     pixel_dark, has_dark = brightest_dark_pixel(score_dark, torch.zeros_like(offset))
@@ -225,30 +268,27 @@ def atmospheric_light(
 
 
 def raw_transmission(
-    image: torch.Tensor,
-    light: torch.Tensor,
-    omega: torch.Tensor,
-    patch: int,
-    stride: int = 1,
-    full_scale: float = 1.0,
+    grid_minimum: torch.Tensor, light: torch.Tensor, omega: torch.Tensor, full_scale: float = 1.0
 ) -> torch.Tensor:
     """t̃(x) = 1 − ω · min over Ω(x) of min over c of H_c / A_c (He eq. 12).
 
+    Dividing by A_c > 0 commutes with the minimum over Ω (and rounds monotonically in floating point),
+    so the min filter is taken once per channel on the image and the division is done on the grid:
+    min over Ω of H_c / A_c = (min over Ω of H_c) / A_c, exactly. The P parameter rows then cost
+    grid-sized operations only.
+
     Args:
-        image: (1, 3, H, W).
+        grid_minimum: (1, 3, h, w) min over Ω of each channel H_c, on the pixels t̃ is wanted at
+            (`min_filter(image, patch, stride)`).
         light: (P, 3) atmospheric light, floored at A_FLOOR·full_scale before dividing.
         omega: (P,) share of haze removed.
-        patch: side of Ω.
-        stride: evaluate only on `subsample_grid` with this factor (all the fast guided filter reads).
-        full_scale: the value of white in `image` and `light` (1, or 255 for integer levels).
+        full_scale: the value of white in the image and `light` (1, or 255 for integer levels).
     Returns:
-        (P, 1, H, W), or (P, 1, h, w) on the grid.
+        (P, 1, h, w).
     """
     inverse = 1.0 / light.clamp_min(A_FLOOR * full_scale)
-    # Plane by plane: one multiply per channel instead of a broadcast division of the whole image.
-    r, g, b = (image[:, c : c + 1] * inverse[:, c].reshape(-1, 1, 1, 1) for c in range(3))
-    normalised_min = torch.minimum(torch.minimum(r, g), b)
-    return 1.0 - omega.reshape(-1, 1, 1, 1) * min_filter(normalised_min, patch, stride)
+    r, g, b = (grid_minimum[:, c : c + 1] * inverse[:, c].reshape(-1, 1, 1, 1) for c in range(3))
+    return 1.0 - omega.reshape(-1, 1, 1, 1) * torch.minimum(torch.minimum(r, g), b)
 
 
 def box_mean(x: torch.Tensor, size: int) -> torch.Tensor:
@@ -307,11 +347,14 @@ def guided_filter(
     a = (mean_ip - mean_i * mean_p) / (mean_ii - mean_i * mean_i + eps)
     b = mean_p - a * mean_i
     coefficients = box_mean(torch.cat([a, b], dim=1), size)
+    mean_a, mean_b = coefficients[:, 0:1], coefficients[:, 1:2]
     if subsample > 1:
-        coefficients = F.interpolate(
-            coefficients, size=guide.shape[-2:], mode="bilinear", align_corners=False
+        # One resize per map, split on the grid: splitting the resized pair would copy two full frames.
+        mean_a, mean_b = (
+            F.interpolate(m, size=guide.shape[-2:], mode="bilinear", align_corners=False)
+            for m in (mean_a, mean_b)
         )
-    return coefficients[:, 0:1] * guide + coefficients[:, 1:2]
+    return mean_a * guide + mean_b
 
 
 def guided_filter_min_side(radius: int, subsample: int) -> int:
@@ -347,6 +390,8 @@ def recover_frame(levels: torch.Tensor, transmission: torch.Tensor, light: torch
     Returns:
         (H, W, 3) uint8 RGB.
     """
+    # One reciprocal and a multiply per plane: in onnxruntime a full-frame Div costs about twice a Mul,
+    # so three divisions cost more than the extra pass.
     inverse = 1.0 / torch.maximum(transmission, t0.clamp_min(T0_FLOOR).reshape(1, 1, 1, 1))
     # Plane by plane, then interleaved once: onnxruntime's broadcasting of a plane over three
     # channels costs more than three plane-sized operations.
@@ -354,22 +399,23 @@ def recover_frame(levels: torch.Tensor, transmission: torch.Tensor, light: torch
     for c in range(3):
         a = light[:, c].reshape(1, 1, 1, 1)
         plane = ((levels[:, c : c + 1] - a) * inverse + (a + 0.5)).clamp(0.5, 255.5)
-        channels.append(plane.to(torch.uint8).reshape(levels.shape[2], levels.shape[3]))
-    return torch.stack(channels, dim=-1)
+        channels.append(plane.to(torch.uint8).reshape(levels.shape[2], levels.shape[3], 1))
+    return torch.cat(channels, dim=-1)
 
 
 def transmission_and_light(
-    image: torch.Tensor,
+    pixels: torch.Tensor,
     dark: torch.Tensor,
     luma: torch.Tensor,
     guide: torch.Tensor,
+    grid_minimum: torch.Tensor,
     w_d: torch.Tensor,
     omega: torch.Tensor,
-    patch: int,
     radius: int,
     eps: float,
     subsample: int,
     full_scale: float = 1.0,
+    negated_luma: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Atmospheric light and refined transmission, the part shared by the float and the frame paths.
 
@@ -379,18 +425,27 @@ def transmission_and_light(
     299 R + 587 G + 114 B ≥ 1000·T + 500 on the integer levels.
 
     Args:
-        image: (1, 3, H, W); dark: (1, 1, H, W) its dark channel; luma: (1, 1, H, W) `luma_permille`
-        of its integer levels; guide: (1, 1, H, W) its grey image in [0, 1].
+        pixels: (H·W, 3) the image's pixels in raster order (see `atmospheric_light`);
+        dark: (1, 1, H, W) its dark channel, in [0, 1]; luma: (1, 1, H, W)
+        `luma_permille` of its integer levels, or minus that with negated_luma; guide: (1, 1, H, W)
+        its grey image in [0, 1], or k times it (k may be negative) with eps given as k²·ε (the
+        filter's output is the same); grid_minimum: (1, 3, h, w) the per-channel min filter on the
+        guided filter's grid (see `raw_transmission`).
         w_d, omega: (P,).
-        full_scale: the value of white in `image` (1, or 255 for integer levels).
+        full_scale: the value of white in the image (1, or 255 for integer levels).
     Returns:
-        transmission (P, 1, H, W) in [0, 1] and atmospheric light (P, 3) in the units of `image`.
+        transmission (P, 1, H, W), not yet clamped to [0, 1] (the frame path clamps after reshaping
+        it to its output shape), and atmospheric light (P, 3) in the units of the image.
     """
-    threshold = otsu_threshold(levels_from_luma(luma[:, :, ::2, ::2]))
-    bright = (luma >= 1000.0 * threshold.reshape(-1, 1, 1, 1) + 500.0).to(dark.dtype)
-    light = atmospheric_light(image, dark, bright, w_d)
-    raw = raw_transmission(image, light, omega, patch, stride=subsample, full_scale=full_scale)
-    return guided_filter(guide, raw, radius, eps, subsample).clamp(0.0, 1.0), light
+    # luma[::2, ::2] as a 1×1 max pool of stride 2: the same pixels, but onnxruntime's strided Slice
+    # gathers them element by element (0.25 ms at 640×480) and the pool does not.
+    sampled = F.max_pool2d(luma, kernel_size=1, stride=2)
+    threshold = otsu_threshold(levels_from_luma(-sampled if negated_luma else sampled))
+    split = 1000.0 * threshold.reshape(-1, 1, 1, 1) + 500.0
+    bright = (luma <= -split) if negated_luma else (luma >= split)
+    light = atmospheric_light(pixels, dark, bright.to(dark.dtype), w_d)
+    raw = raw_transmission(grid_minimum, light, omega, full_scale)
+    return guided_filter(guide, raw, radius, eps, subsample), light
 
 
 def dehaze(
@@ -414,17 +469,18 @@ def dehaze(
     """
     dark = dark_channel(image, patch)
     transmission, light = transmission_and_light(
-        image,
+        image.reshape(3, -1).t(),
         dark,
         luma_permille((image.detach() * 255.0).round()),
         grey(image),
+        min_filter(image, patch, subsample),
         w_d,
         omega,
-        patch,
         radius,
         eps,
         subsample,
     )
+    transmission = transmission.clamp(0.0, 1.0)
     return DehazeResult(recover(image, transmission, light, t0), transmission, light, dark)
 
 
@@ -447,16 +503,43 @@ def dehaze_frame(
         frame: (H, W, 3) uint8 RGB.
         w_d, omega, t0: (1,).
     Returns:
-        restored (H, W, 3) uint8, transmission (1, 1, H, W), atmospheric light (1, 3),
-        dark channel (1, 1, H, W).
+        restored (H, W, 3) uint8, transmission (H, W), atmospheric light (1, 3), dark channel (H, W).
     """
+    height, width = frame.shape[0], frame.shape[1]
     # Everything in levels 0..255: the transmission is a ratio, so only the outputs are rescaled. The
     # planes stay uint8 (a quarter of the memory traffic) and each op promotes what it reads.
     planes = frame.permute(2, 0, 1).unsqueeze(0)
-    dark_levels = min_filter(channel_min(planes).to(torch.float32), patch)
-    luma = luma_permille(planes)
-    transmission, light = transmission_and_light(
-        planes, dark_levels, luma, luma * (1.0 / 255000.0), w_d, omega, patch, radius, eps, subsample, 255.0
+    # The dark channel straight in [0, 1]: x / −255 is exactly −(x / 255), so the one division both
+    # scales and negates for the max filter, and a single negation after it gives the output.
+    # The (H, W) outputs are reshaped before their last op, and the 4D views the rest of the graph
+    # reads are taken from them: onnxruntime copies a reshape that produces a graph output.
+    dark = -max_filter(channel_min(planes).to(torch.float32) / -255.0, patch).reshape(height, width)
+    # −299 R, −587 G, −114 B: their sum is minus the luma (the split, Otsu's levels and, scaled, the
+    # guide), and their max filters on the grid are −299, −587, −114 times each channel's min filter
+    # (exact integers): one set of products serves both, and no negation pass is needed.
+    weighted = [planes[:, c : c + 1] * -w for c, w in enumerate(_LUMA_PERMILLE)]
+    negated_luma = weighted[0] + weighted[1] + weighted[2]
+    grid_minimum = torch.cat(
+        [max_filter(x, patch, subsample) / -w for x, w in zip(weighted, _LUMA_PERMILLE, strict=True)],
+        dim=1,
     )
-    restored = recover_frame(planes, transmission, light, t0)
-    return restored, transmission, light / 255.0, dark_levels / 255.0
+    transmission, light = transmission_and_light(
+        frame.reshape(height * width, 3),
+        dark.reshape(1, 1, height, width),
+        negated_luma,
+        # The guided filter is scale-invariant when ε scales with the square of the guide: guiding
+        # by −luma (−255000 × the grey image) with ε·255000² gives the same q up to rounding and
+        # saves the full-frame pass that would rescale it.
+        negated_luma,
+        grid_minimum,
+        w_d,
+        omega,
+        radius,
+        eps * 255000.0**2,
+        subsample,
+        255.0,
+        negated_luma=True,
+    )
+    transmission = transmission.reshape(height, width).clamp(0.0, 1.0)
+    restored = recover_frame(planes, transmission.reshape(1, 1, height, width), light, t0)
+    return restored, transmission, light / 255.0, dark

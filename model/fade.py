@@ -48,8 +48,8 @@ Gradients. Everything is differentiable with respect to the images except what i
 definition and carries no gradient: the entropy (a histogram), which windows are constant, and the masks
 (which products count as positive, which contrast responses pass the threshold).
 
-Export. Only conv2d, avg_pool2d, pad, slicing, concatenation, gather, scatter-add, reductions and element-wise
-arithmetic; sizes are Python ints and nothing branches on a tensor's value, so
+Export. Only conv2d, avg_pool2d, nearest upsampling, pad, slicing, roll, concatenation, gather, scatter-add,
+reductions and element-wise arithmetic; sizes are Python ints and nothing branches on a tensor's value, so
 `torch.onnx.export(FadeDensity().eval(), (images,), dynamo=True, dynamic_shapes=...)` works with dynamic B, H
 and W, and onnxruntime reproduces the torch result to about 1e-7.
 """
@@ -82,8 +82,9 @@ __all__ = [
 
 PATCH = 8
 N_FEATURES = 12
-# Pixels per vectorised pass of `fog_density` (three 640×480 frames).
-CHUNK_PIXELS = 1 << 20
+# Pixels per vectorised pass of `fog_density` (one 640×480 frame: its float64 planes, about 2.5 MB each,
+# stay in the caches; a pass over three frames was about 20 % slower per frame).
+CHUNK_PIXELS = 640 * 480
 FEATURE_NAMES = (
     "mscn_variance",
     "mscn_vertical_product_positive_variance",
@@ -251,34 +252,37 @@ def _sqrt0(x: Tensor) -> Tensor:
     return torch.where(positive, torch.sqrt(torch.where(positive, x, 1.0)), 0.0)
 
 
-def _blocks(x: Tensor) -> Tensor:
-    """(B, C, H, W), H and W multiples of 8 → (B, C, H/8, 8, W/8, 8)."""
-    b, c, height, width = x.shape
-    return x.reshape(b, c, height // PATCH, PATCH, width // PATCH, PATCH)
-
-
 def _block_mean(x: Tensor) -> Tensor:
     """(B, C, H, W) → (B, C, H/8, W/8) mean of each 8×8 patch."""
     return F.avg_pool2d(x, PATCH)
 
 
+def _block_sum(x: Tensor) -> Tensor:
+    """(B, C, H, W) → (B, C, H/8, W/8) sum of each 8×8 patch (an average pool: a strided reduction over the
+    (…, 8, …, 8) view is several times slower; the factor 64 is exact)."""
+    return F.avg_pool2d(x, PATCH) * float(PATCH * PATCH)
+
+
+def _spread(x: Tensor) -> Tensor:
+    """(B, C, H/8, W/8) → (B, C, H, W), each patch's value on its 64 pixels (nearest-neighbour upsampling:
+    faster than broadcasting against the (…, 8, …, 8) view)."""
+    return F.interpolate(x, scale_factor=PATCH, mode="nearest")
+
+
 def _block_variance(x: Tensor) -> Tensor:
     """(B, C, H, W) → (B, C, H/8, W/8) sample variance (n − 1) of each 8×8 patch, two-pass."""
-    blocks = _blocks(x)
-    centred = blocks - blocks.mean(dim=(3, 5), keepdim=True)
-    return (centred * centred).sum(dim=(3, 5)) / (PATCH * PATCH - 1)
+    centred = x - _spread(_block_mean(x))
+    return _block_sum(centred * centred) / (PATCH * PATCH - 1)
 
 
 def _masked_block_variance(x: Tensor, keep: Tensor) -> Tensor:
     """Sample variance of the kept entries of each 8×8 patch (pyfade's nanvar): NaN if none is kept,
     0 if one is. (B, C, H, W), bool (B, C, H, W) → (B, C, H/8, W/8)."""
-    weight = _blocks(keep.to(x.dtype))
-    blocks = _blocks(x) * weight
-    count = weight.sum(dim=(3, 5), keepdim=True)
-    mean = blocks.sum(dim=(3, 5), keepdim=True) / count.clamp_min(1.0)
-    centred = (blocks - mean) * weight
-    count = count.squeeze(5).squeeze(3)
-    variance = (centred * centred).sum(dim=(3, 5)) / (count - 1.0).clamp_min(1.0)
+    weight = keep.to(x.dtype)
+    count = _block_sum(weight)  # exact: at most 64 ones
+    mean = _block_sum(x * weight) / count.clamp_min(1.0)
+    centred = (x - _spread(mean)) * weight
+    variance = _block_sum(centred * centred) / (count - 1.0).clamp_min(1.0)
     variance = torch.where(count > 1.0, variance, 0.0)
     return torch.where(count > 0.0, variance, math.nan)
 
@@ -296,8 +300,9 @@ def _block_entropy(levels: Tensor) -> Tensor:
     index = levels.detach().to(torch.int64).reshape(b, rows, PATCH, cols, PATCH)
     index = index.permute(0, 1, 3, 2, 4).reshape(b, rows * cols, area)
     ones = torch.ones(index.shape, dtype=levels.dtype, device=levels.device)
+    # In place: the out-of-place scatter_add would copy the whole zeroed histogram first.
     counts = torch.zeros((b, rows * cols, 256), dtype=levels.dtype, device=levels.device)
-    counts = counts.scatter_add(2, index, ones)
+    counts.scatter_add_(2, index, ones)
     own = counts.gather(2, index)
     entropy = math.log2(area) - torch.log2(own).sum(dim=2) / area
     return entropy.reshape(b, 1, rows, cols)
@@ -357,7 +362,7 @@ def _symmetric_filter(x: Tensor, taps: tuple[float, ...], dim: int) -> Tensor:
     w₀x₀ + Σ_{j = r..1} w₋ⱼ(x₋ⱼ + xⱼ). `x` is already padded by r along `dim`, which shrinks by 2r.
 
     A float32 `x` must hold integers below 2²³: its pair sums are then exact in float32, and promoting them to
-    float64 at the product gives the same bits as float64 throughout, for half the memory traffic.
+    float64 at the product gives the same bits as float64 throughout.
     """
     r = len(taps) // 2
     n = x.shape[dim] - 2 * r
@@ -365,8 +370,15 @@ def _symmetric_filter(x: Tensor, taps: tuple[float, ...], dim: int) -> Tensor:
     # precision (it would round Python-float scalars to float32).
     weight = torch.tensor(taps, dtype=torch.float64, device=x.device)
     out = x.narrow(dim, r, n) * weight[r : r + 1]
+    # In place, with the same roundings (sum, product, accumulation): fewer fresh float64 tensors, and the
+    # accumulator stays in the caches (40 % less time than a new tensor per operation). Without a gradient
+    # the pair sums go into one reused buffer too; autograd does not record out= operations.
+    reuse = not (torch.is_grad_enabled() and x.requires_grad)
+    pair = torch.empty_like(out) if reuse else None
     for j in range(r, 0, -1):
-        out = out + (x.narrow(dim, r - j, n) + x.narrow(dim, r + j, n)) * weight[r - j : r - j + 1]
+        left, right = x.narrow(dim, r - j, n), x.narrow(dim, r + j, n)
+        pair = torch.add(left, right, out=pair) if reuse else left + right
+        out.add_(pair.mul_(weight[r - j : r - j + 1]))
     return out
 
 
@@ -381,17 +393,26 @@ def _local_moments(grey: Tensor) -> tuple[Tensor, Tensor]:
     in flat bright areas, where E[I²] − μ² in float32 would lose everything below σ² ≈ 0.03.
     """
     r = _MSCN_RADIUS
-    padded = F.pad(grey, (r, r, r, r), mode="replicate")
+    # Promoted to float64 once, here: fed float32, every product of the column pass would convert its
+    # operand again (a copy per tap). The integer levels, their squares and the pair sums are exact in both.
+    padded = F.pad(grey, (r, r, r, r), mode="replicate").to(torch.float64)
     mu = _symmetric_filter(_symmetric_filter(padded, _MSCN_COLUMN_TAPS, 2), _MSCN_ROW_TAPS, 3)
     second = _symmetric_filter(_symmetric_filter(padded * padded, _MSCN_COLUMN_TAPS, 2), _MSCN_ROW_TAPS, 3)
     return (grey - mu).to(grey.dtype), (second - mu * mu).abs().to(grey.dtype)
 
 
-def _opponent_channels(levels: Tensor) -> Tensor:
-    """(B, 3, H, W) 8-bit RGB → (B, 3, H, W) grey 0.299R + 0.587G + 0.114B, yellow-blue (R + G)/2 − B and
-    red-green R − G, channels-last (the layout the grouped convolutions below are fast in)."""
-    mix = torch.tensor(_CE_CHANNEL_WEIGHTS, dtype=levels.dtype, device=levels.device).view(3, 3, 1, 1)
-    return F.conv2d(levels.contiguous(memory_format=torch.channels_last), mix)
+def _opponent_channels(levels: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """(B, 3, H, W) 8-bit RGB → grey 0.299R + 0.587G + 0.114B, yellow-blue (R + G)/2 − B and red-green R − G
+    stacked channels-last (B, 3, H, W) (the layout the grouped convolutions below are fast in), and the
+    yellow-blue and red-green planes (B, 1, H, W) by themselves (the colourfulness reads them)."""
+    r, g, b = levels[:, 0:1], levels[:, 1:2], levels[:, 2:3]
+    (wr, wg, wb), _, _ = _CE_CHANNEL_WEIGHTS
+    # Element-wise rather than a 1×1 convolution (which torch runs on its slow path for a channels-last
+    # 3 → 3 mix); yellow-blue and red-green are exact (halves and integers). Stacked on a new last axis
+    # and permuted: a channels-last tensor in one copy.
+    yellow_blue, red_green = (r + g) * 0.5 - b, r - g
+    stacked = torch.stack([r * wr + g * wg + b * wb, yellow_blue, red_green], dim=-1)
+    return stacked.squeeze(1).permute(0, 3, 1, 2), yellow_blue, red_green
 
 
 def _contrast_energy(channels: Tensor) -> Tensor:
@@ -451,17 +472,20 @@ def fade_features(
     sigma = torch.sqrt(torch.where(constant, 1.0, variance))
     mscn = offset / (sigma + 1.0)
     cv = sigma / torch.where(constant, 1.0, grey - offset)  # μ > 0 in a window that is not constant
-    grey_index = grey_rounded.to(torch.int64)
-    sigma = torch.where(constant, constant_windows.sigma.to(dtype)[grey_index], sigma)
-    mscn = torch.where(constant, constant_windows.mscn.to(dtype)[grey_index], mscn)
-    cv = torch.where(constant, constant_windows.cv.to(dtype)[grey_index], cv)
+    # The three tables as the rows of one (256, 3) table, read with a single index_select of the flat grey
+    # levels (advanced indexing of each (256,) table costs about four times as much).
+    table = torch.stack([constant_windows.sigma, constant_windows.mscn, constant_windows.cv], dim=1).to(dtype)
+    looked_up = table.index_select(0, grey_rounded.reshape(-1).to(torch.int64)).reshape(*grey.shape, 3)
+    sigma = torch.where(constant, looked_up[..., 0], sigma)
+    mscn = torch.where(constant, looked_up[..., 1], mscn)
+    cv = torch.where(constant, looked_up[..., 2], cv)
 
-    product = mscn * torch.cat([mscn[..., -1:, :], mscn[..., :-1, :]], dim=-2)
+    product = mscn * torch.roll(mscn, 1, dims=-2)  # row 0 pairs with the last row, as in pyfade
     mscn_variance = _block_variance(mscn)
     positive_variance = _masked_block_variance(product, product >= 0)
     negative_variance = _masked_block_variance(product, product <= 0)
 
-    opponent = _opponent_channels(levels)
+    opponent, yellow_blue, red_green = _opponent_channels(levels)
     contrast = _block_mean(_contrast_energy(opponent))
     entropy = _block_entropy(grey_rounded)
 
@@ -470,9 +494,8 @@ def fade_features(
     saturation = torch.where(high > 0, (high - low) / torch.where(high > 0, high, 1.0), 0.0)
 
     # Colourfulness from the yellow-blue and red-green channels (exact: halves and integers).
-    colour = opponent[:, 1:].contiguous()
-    colourfulness = _sqrt0(_block_variance(colour).sum(dim=1, keepdim=True)) + 0.3 * _sqrt0(
-        (_block_mean(colour) ** 2).sum(dim=1, keepdim=True)
+    colourfulness = _sqrt0(_block_variance(yellow_blue) + _block_variance(red_green)) + 0.3 * _sqrt0(
+        _block_mean(yellow_blue) ** 2 + _block_mean(red_green) ** 2
     )
 
     raw = torch.cat(
@@ -495,9 +518,17 @@ def fade_features(
     return torch.where(finite, features, math.nan)
 
 
-def _patch_distance(features: Tensor, model: GaussianModel) -> Tensor:
+def _half_feature_variance(features: Tensor) -> Tensor:
+    """α = var(f)/2, the sample variance (n − 1) of each patch's 12 features halved. (B, 12, h, w) →
+    (B, h, w). Two-pass by hand: torch.var over the channel axis of a 4D tensor is about 20× slower."""
+    centred = features - features.mean(dim=1, keepdim=True)
+    return (centred * centred).sum(dim=1) / (2.0 * (N_FEATURES - 1))
+
+
+def _patch_distance(features: Tensor, model: GaussianModel, alpha: Tensor | None = None) -> Tensor:
     """(B, 12, h, w) finite features → (B, h, w) distance to the model Gaussian, widened by the patch's own
-    feature variance: √(vᵀ (Σ/2 + α 11ᵀ)⁻¹ v), v = μ − f, α = var(f)/2."""
+    feature variance: √(vᵀ (Σ/2 + α 11ᵀ)⁻¹ v), v = μ − f, α = var(f)/2 (`_half_feature_variance`, computed
+    here unless given)."""
     dtype = features.dtype
     mean = model.mean.to(dtype).view(1, N_FEATURES, 1, 1)
     whitening = model.whitening.to(dtype)
@@ -507,7 +538,7 @@ def _patch_distance(features: Tensor, model: GaussianModel) -> Tensor:
     direction = (ones_white / torch.sqrt(ones_quad)).view(1, N_FEATURES, 1, 1)
     along = (white * direction).sum(dim=1)  # component of W v along W 1
     across = white - along.unsqueeze(1) * direction
-    alpha = features.var(dim=1, correction=1) / 2.0
+    alpha = _half_feature_variance(features) if alpha is None else alpha
     # Sherman–Morrison: vᵀ(A + α11ᵀ)⁻¹v = |Wv|² − α (Wv·W1)²/(1 + α|W1|²) = |across|² + along²/(1 + α|W1|²).
     squared = (across * across).sum(dim=1) + along * along / (1.0 + alpha * ones_quad)
     return _sqrt0(squared)
@@ -522,7 +553,8 @@ def _finite_patches(features: Tensor) -> tuple[Tensor, Tensor]:
 def fog_density_map(features: Tensor, fogfree_model: GaussianModel, foggy_model: GaussianModel) -> Tensor:
     """Per-patch density D_f/(D_ff + 1) (pyfade's return_map). (B, 12, h, w) → (B, h, w), NaN if dropped."""
     valid, safe = _finite_patches(features)
-    density = _patch_distance(safe, fogfree_model) / (_patch_distance(safe, foggy_model) + 1.0)
+    alpha = _half_feature_variance(safe)
+    density = _patch_distance(safe, fogfree_model, alpha) / (_patch_distance(safe, foggy_model, alpha) + 1.0)
     return torch.where(valid, density, math.nan)
 
 
@@ -535,8 +567,9 @@ def fog_density_from_features(
     weight = valid.to(features.dtype)
     count = weight.sum(dim=(1, 2))
     denominator = count.clamp_min(1.0)
-    fogfree = (_patch_distance(safe, fogfree_model) * weight).sum(dim=(1, 2)) / denominator
-    foggy = (_patch_distance(safe, foggy_model) * weight).sum(dim=(1, 2)) / denominator
+    alpha = _half_feature_variance(safe)
+    fogfree = (_patch_distance(safe, fogfree_model, alpha) * weight).sum(dim=(1, 2)) / denominator
+    foggy = (_patch_distance(safe, foggy_model, alpha) * weight).sum(dim=(1, 2)) / denominator
     density = fogfree / (foggy + 1.0)
     return torch.where(count > 0, density, math.nan)
 

@@ -53,8 +53,7 @@ class DehazeFrame(nn.Module):
             frame, w_d.reshape(1), omega.reshape(1), t0.reshape(1), d.patch, d.radius, d.eps, d.subsample
         )
         # reshape, not indexing: onnxruntime copies a Gather.
-        height, width = frame.shape[0], frame.shape[1]
-        return restored, transmission.reshape(height, width), light.reshape(3), dark.reshape(height, width)
+        return restored, transmission, light.reshape(3), dark
 
 
 class FadeFrame(nn.Module):

@@ -18,6 +18,11 @@ def _image(frame: np.ndarray) -> torch.Tensor:
     return ops.frame_to_image(torch.from_numpy(frame))
 
 
+def _pixels(image: torch.Tensor) -> torch.Tensor:
+    """(1, 3, H, W) → (H·W, 3), the pixels in raster order as `atmospheric_light` reads them."""
+    return image.reshape(3, -1).t()
+
+
 @pytest.mark.parametrize("patch", [3, 15])
 def test_min_filter_is_bit_exact_against_cv2_erode(patch):
     plane = np.random.default_rng(patch).random((37, 53), dtype=np.float32)
@@ -44,6 +49,15 @@ def test_otsu_threshold_matches_opencv(seed):
     assert ops.otsu_threshold(levels).item() == threshold
 
 
+@pytest.mark.parametrize("shape", [(1, 1, 7, 9), (1, 1, 8, 8), (2, 1, 5, 5), (1, 1, 1, 1)])
+def test_level_histogram_counts_every_pixel_once(shape):
+    # Pairs of pixels in a joint histogram, with a ghost pixel for odd counts: still the plain histogram.
+    levels = torch.randint(0, 256, shape, generator=torch.Generator().manual_seed(shape[2])).float()
+    levels[0, 0, 0, 0] = 255.0  # the top level, next to the ghost's
+    expected = torch.stack([torch.bincount(row.reshape(-1).long(), minlength=256) for row in levels])
+    torch.testing.assert_close(ops.level_histogram(levels), expected.float(), atol=0, rtol=0)
+
+
 @pytest.mark.parametrize("value", [0, 128, 255])
 def test_uniform_frame_has_finite_light_and_output(value):
     # Otsu finds no split (T = 0): one region is empty and borrows the other's pixel.
@@ -58,7 +72,7 @@ def test_empty_bright_region_borrows_the_dark_pixel():
     image = torch.rand(1, 3, 20, 30)
     dark = ops.dark_channel(image, 3)
     nothing_bright = torch.zeros(1, 1, 20, 30)
-    light = ops.atmospheric_light(image, dark, nothing_bright, torch.tensor([0.0, 0.5]))
+    light = ops.atmospheric_light(_pixels(image), dark, nothing_bright, torch.tensor([0.0, 0.5]))
     index = int(dark.reshape(-1).argmax())
     expected = image.reshape(3, -1)[:, index]
     torch.testing.assert_close(light, expected.expand(2, 3))
@@ -69,7 +83,7 @@ def test_atmospheric_light_weights_the_two_region_pixels():
     dark = ops.dark_channel(image, 3)
     bright = (torch.arange(600).reshape(1, 1, 20, 30) < 300).float()  # top half "bright"
     w_d = torch.tensor([0.0, 0.25, 1.0])
-    light = ops.atmospheric_light(image, dark, bright, w_d)
+    light = ops.atmospheric_light(_pixels(image), dark, bright, w_d)
     flat = dark.reshape(-1)
     top = image.reshape(3, -1)[:, int(flat[:300].argmax())]
     bottom = image.reshape(3, -1)[:, 300 + int(flat[300:].argmax())]
@@ -140,9 +154,9 @@ def test_frame_path_equals_float_path(size):
     reference = ops.dehaze(ops.frame_to_image(frame), *rows)
     difference = (restored.int() - ops.image_to_frame(reference.restored[0]).int()).abs().max()
     assert difference <= 1
-    torch.testing.assert_close(transmission, reference.transmission, atol=1e-5, rtol=0)
+    torch.testing.assert_close(transmission, reference.transmission[0, 0], atol=1e-5, rtol=0)
     torch.testing.assert_close(light, reference.atmospheric_light, atol=1e-6, rtol=0)
-    torch.testing.assert_close(dark, reference.dark_channel, atol=0, rtol=0)
+    torch.testing.assert_close(dark, reference.dark_channel[0, 0], atol=0, rtol=0)
 
 
 @pytest.mark.parametrize("stride", [2, 3, 4])
