@@ -290,7 +290,7 @@ def cli_eval_visibility(args: argparse.Namespace) -> int:
 
 
 def cli_bench_visibility(args: argparse.Namespace) -> int:
-    from .bench import bench_camera, machine_line, median_ms, parse_size, versions_line
+    from fogsight.runtime.benchkit import bench_camera, machine_line, median_ms, parse_size, versions_line
 
     if args.runs < 1:
         raise FogsightError("--runs must be at least 1")

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fogsight.runtime.benchkit import bench_camera, machine_line, parse_size, versions_line
 from fogsight.runtime.camera import Camera
 from fogsight.runtime.errors import FogsightError
 from fogsight.runtime.models import resolve_model
@@ -68,11 +69,10 @@ def _parse_threads(text: str) -> list[int]:
 
 
 def cli_bench_loop(args: argparse.Namespace) -> int:
-    from fogsight.export.bench import bench_camera, machine_line, parse_size
-
     camera = bench_camera(*parse_size(args.size))
     frames = drive_frames(camera, args.distinct)
     print(machine_line())
+    print(versions_line())
     print(
         f"app loop at {camera.width}×{camera.height}: {args.frames} frames per run (every frame, no "
         f"camera clock), median of {args.repeats} runs; with dehazing also FADE every 25 frames"
@@ -105,8 +105,6 @@ def rss_mb() -> float:
 
 
 def cli_bench_soak(args: argparse.Namespace) -> int:
-    from fogsight.export.bench import bench_camera, machine_line, parse_size
-
     camera = bench_camera(*parse_size(args.size))
     frames = drive_frames(camera, args.distinct)
     pipeline = _pipeline(camera, args.threads_per_session, args.dehaze)
@@ -121,6 +119,7 @@ def cli_bench_soak(args: argparse.Namespace) -> int:
             print(f"frame {n:6d}: RSS {samples[-1][1]:.1f} MB", flush=True)
 
     print(machine_line())
+    print(versions_line())
     print(f"soak: {args.frames} frames at {camera.width}×{camera.height} through the app loop")
     summary = PhoneApp(pipeline, on_frame=on_frame).run(FrameCycle(frames, args.frames))
     sink.close()

@@ -23,6 +23,9 @@ def open_session(
     options.intra_op_num_threads = threads if threads else (os.cpu_count() or 1)
     options.inter_op_num_threads = 1
     options.log_severity_level = 3  # errors only: the runtime reports problems itself
+    # Worker threads that spin between runs burn a phone's battery and, with several sessions taking
+    # turns (visibility, dehazing, FADE), steal the cores from the session that is running.
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
     try:
         session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
     except Exception as error:  # onnxruntime raises its own Fail/InvalidProtobuf/... types
