@@ -394,13 +394,15 @@ def recover_frame(levels: torch.Tensor, transmission: torch.Tensor, light: torch
     # so three divisions cost more than the extra pass.
     inverse = 1.0 / torch.maximum(transmission, t0.clamp_min(T0_FLOOR).reshape(1, 1, 1, 1))
     # Plane by plane, then interleaved once: onnxruntime's broadcasting of a plane over three
-    # channels costs more than three plane-sized operations.
+    # channels costs more than three plane-sized operations. The uint8 planes are stacked (a cheap
+    # block copy) and transposed to HWC: onnxruntime's Transpose interleaves bytes faster than a
+    # Concat along the last axis, which copies one byte at a time.
     channels = []
     for c in range(3):
         a = light[:, c].reshape(1, 1, 1, 1)
         plane = ((levels[:, c : c + 1] - a) * inverse + (a + 0.5)).clamp(0.5, 255.5)
-        channels.append(plane.to(torch.uint8).reshape(levels.shape[2], levels.shape[3], 1))
-    return torch.cat(channels, dim=-1)
+        channels.append(plane.to(torch.uint8))
+    return torch.cat(channels, dim=1).reshape(3, levels.shape[2], levels.shape[3]).permute(1, 2, 0)
 
 
 def transmission_and_light(
