@@ -268,9 +268,15 @@ def cli_run(args: argparse.Namespace) -> int:
         raise FogsightError(f"--fade-every must be >= 0 (got {args.fade_every})")
     if args.max_frames is not None and args.max_frames < 1:
         raise FogsightError(f"--max-frames must be at least 1 (got {args.max_frames})")
-    camera = camera_for(args.source, args.camera)
     params = load_params(args.params) if args.params else None
+    # The source first: a missing or broken one is the error to report, whatever the camera.
+    camera = load_camera(args.camera) if args.camera else None
     source = open_source(args.source, camera, args.fps)
+    try:
+        camera = camera or camera_for(args.source, None)
+    except FogsightError:
+        source.close()
+        raise
     models = {"visibility_model": resolve_model("visibility", args.model)}
     if args.dehaze:
         models["dehaze_model"] = resolve_model("dehaze", args.dehaze_model)

@@ -266,6 +266,12 @@ def test_a_missing_source(capsys, tmp_path, camera_toml):
     assert out == ""
 
 
+def test_a_missing_source_is_the_error_without_a_camera_too(capsys, tmp_path):
+    code, out, err = run(capsys, tmp_path / "nope.mp4")
+    assert_one_line_error(code, err, "nope.mp4", "no such file or folder")
+    assert out == ""
+
+
 def test_a_video_needs_its_camera(capsys, frames, tmp_path):
     video = write_mp4(tmp_path / "drive.mp4", frames)
     code, _, err = run(capsys, video)
