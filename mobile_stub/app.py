@@ -97,7 +97,7 @@ class PhoneApp:
         self.recent = deque(maxlen=100)  # (perf_counter, latency) of the last frames, for the live status
         self.statuses = {"ok": 0, "no_estimate": 0, "bad_frame": 0}
         self.frames_in = self.processed = self.dropped = 0
-        self.advisory_line = "no estimate yet"
+        self.last_record = None
         self._shown = None
 
     def run(self, source: FrameSource, realtime: bool = False, max_frames: int | None = None) -> Summary:
@@ -168,7 +168,7 @@ class PhoneApp:
         self.processed += 1
         self.dropped += dropped
         self.statuses[result.record.status] += 1
-        self.advisory_line = advisory_text(result.record)
+        self.last_record = result.record
         self.latencies.append(result.record.latency_ms)
         self.recent.append((time.perf_counter(), result.record.latency_ms))
         if self.on_frame:
@@ -187,7 +187,8 @@ class PhoneApp:
         times = [t for t, _ in self.recent]
         fps = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 and times[-1] > times[0] else 0.0
         p95 = percentile([latency for _, latency in self.recent], 95)
-        return f"{self.advisory_line} | {fps:.1f} fps | p95 {p95:.0f} ms | dropped {self.dropped}"
+        advisory = advisory_text(self.last_record)
+        return f"{advisory} | {fps:.1f} fps | p95 {p95:.0f} ms | dropped {self.dropped}"
 
 
 class StatusLine:

@@ -118,7 +118,6 @@ class FogPipeline:
                 "(check width and height in camera.toml)"
             )
         self.camera = camera
-        self.threads = threads
         self.estimator = VisibilityEstimator(visibility_model, camera, threads)
         self.tracker = VisibilityTracker(
             self.estimator,
@@ -178,10 +177,8 @@ class FogPipeline:
                 raise BadFrame(error)
             frame, note = conform_frame(image, self.camera)
             outputs = self.estimator.run(frame)
-        except BadFrame as bad:
+        except (BadFrame, FogsightError) as bad:  # an unusable frame, or one the graph refused
             return self._bad(index, t_s, str(bad), dropped, arrived)
-        except FogsightError as failed:  # the graph refused the frame
-            return self._bad(index, t_s, str(failed), dropped, arrived)
         except Exception as failed:  # onnxruntime failing on one frame must not end the drive
             reason = f"the visibility graph failed: {first_line(failed)}"
             return self._bad(index, t_s, reason, dropped, arrived)
