@@ -13,6 +13,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import torch
+import torch.ao.quantization.fx._decomposed  # registers the quantized_decomposed ops (scaled_levels)
 import torch.nn.functional as F
 
 # BT.601 luma weights, in thousandths so the grey level of a uint8 pixel is computed exactly.
@@ -45,6 +46,20 @@ def image_to_frame(image: torch.Tensor) -> torch.Tensor:
     """(..., 3, H, W) float already clamped to [0, 1] → (..., H, W, 3) uint8, rounded half up:
     floor(255·x + 0.5) (the cast truncates, and every value is non-negative)."""
     return (image * 255.0 + 0.5).to(torch.uint8).movedim(-3, -1)
+
+
+def scaled_levels(levels: torch.Tensor, scale: float) -> torch.Tensor:
+    """uint8 levels times a constant, as float32, in one pass: exported as DequantizeLinear (zero point
+    0), where a Cast followed by a Mul would cost onnxruntime two full-frame passes (the dehazing graph
+    took 12 % less time). onnxruntime's QDQ rewrites then wrap the max pools that read these planes in
+    Quantize/DequantizeLinear; that is lossless, as a pool's output is one of its inputs.
+
+    Args:
+        levels: uint8, any shape.
+    Returns:
+        float32 levels·scale, same shape (the same bits as `levels.to(torch.float32) * scale`).
+    """
+    return torch.ops.quantized_decomposed.dequantize_per_tensor(levels, scale, 0, 0, 255, torch.uint8)
 
 
 def channel_min(image: torch.Tensor) -> torch.Tensor:
@@ -519,7 +534,7 @@ def dehaze_frame(
     # −299 R, −587 G, −114 B: their sum is minus the luma (the split, Otsu's levels and, scaled, the
     # guide), and their max filters on the grid are −299, −587, −114 times each channel's min filter
     # (exact integers): one set of products serves both, and no negation pass is needed.
-    weighted = [planes[:, c : c + 1] * -w for c, w in enumerate(_LUMA_PERMILLE)]
+    weighted = [scaled_levels(planes[:, c : c + 1], -w) for c, w in enumerate(_LUMA_PERMILLE)]
     negated_luma = weighted[0] + weighted[1] + weighted[2]
     grid_minimum = torch.cat(
         [max_filter(x, patch, subsample) / -w for x, w in zip(weighted, _LUMA_PERMILLE, strict=True)],

@@ -30,6 +30,13 @@ def test_min_filter_is_bit_exact_against_cv2_erode(patch):
     np.testing.assert_array_equal(ours, cv2.erode(plane, np.ones((patch, patch), np.uint8)))
 
 
+@pytest.mark.parametrize("scale", [-299.0, -1.0 / 255.0, 0.587])
+def test_scaled_levels_are_the_bits_of_cast_and_multiply(scale):
+    levels = torch.arange(256, dtype=torch.uint8).reshape(1, 1, 16, 16)
+    expected = levels.to(torch.float32) * scale
+    assert torch.equal(ops.scaled_levels(levels, scale), expected)
+
+
 def test_grey_levels_are_exact_bt601_integers():
     frame = np.random.default_rng(1).integers(0, 256, (31, 45, 3), dtype=np.uint8)
     r, g, b = (frame[..., c].astype(np.int64) for c in range(3))
