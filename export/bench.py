@@ -88,7 +88,9 @@ def bench_fade(args: argparse.Namespace) -> int:
 
     from fogsight.model.dehaze import frame_to_image
     from fogsight.model.fade import FadeDensity
+    from fogsight.model.memory import retain_freed_memory
 
+    retain_freed_memory()  # for both contenders: numpy allocates through the same malloc
     width, height = parse_size(args.size)
     frames = [bench_frame(width, height, k) for k in np.linspace(0.0, 0.1, args.batch)]
     batch = torch.cat([frame_to_image(torch.from_numpy(f)) for f in frames])
@@ -119,10 +121,12 @@ def bench_tune(args: argparse.Namespace) -> int:
 
     from fogsight.model.dehaze import frame_to_image, image_to_frame
     from fogsight.model.fade import FadeDensity
+    from fogsight.model.memory import retain_freed_memory
     from fogsight.model.modules import Dehaze
     from fogsight.model.pso import particle_swarm
     from fogsight.model.tuning import LOWER, UPPER, mean_fade_of_restored
 
+    retain_freed_memory()  # as `fogsight tune` does; the baseline runs under it too
     width, height = parse_size(args.size)
     image = frame_to_image(torch.from_numpy(bench_frame(width, height)))
     dehaze, fade = Dehaze(), FadeDensity()

@@ -25,6 +25,7 @@ from fogsight.runtime.params import DehazeParams, load_params
 
 from .dehaze import frame_to_image
 from .fade import FadeDensity
+from .memory import retain_freed_memory
 from .quality import blind_contrast, psnr, ssim
 from .tuning import tune
 
@@ -87,6 +88,7 @@ def contact_sheet(rows: list[list[np.ndarray]], path: Path, width: int = 256) ->
 
 
 def cli_eval_dehaze(args: argparse.Namespace) -> int:
+    retain_freed_memory()
     folders = [Path(f) for f in args.hazy_dirs]
     hazy = {folder: list_images(folder) for folder in folders}
     clear_images = list_images(Path(args.clear)) if args.clear else []

@@ -19,6 +19,7 @@ from fogsight.runtime.version import __version__
 
 from .dehaze import frame_to_image
 from .fade import FadeDensity
+from .memory import retain_freed_memory
 from .modules import Dehaze
 from .pso import particle_swarm
 
@@ -189,6 +190,7 @@ class _Progress:
 def cli_tune(args: argparse.Namespace) -> int:
     if args.iters < 1 or args.particles < 1 or args.refine < 0:
         raise FogsightError("--iters and --particles must be at least 1, --refine at least 0")
+    retain_freed_memory()
     frames = {name: read_image(name) for name in args.inputs}
     for name, frame in frames.items():
         if min(frame.shape[:2]) < 16:
