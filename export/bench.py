@@ -86,8 +86,9 @@ def bench_fade(args: argparse.Namespace) -> int:
     """Batched torch FADE against pyfade one image at a time, on the same frames."""
     import pyfade
 
+    from fogsight.model import fitness
     from fogsight.model.dehaze import frame_to_image
-    from fogsight.model.fade import FadeDensity
+    from fogsight.model.fade import FadeDensity, fog_density_from_features
     from fogsight.model.memory import retain_freed_memory
 
     retain_freed_memory()  # for both contenders: numpy allocates through the same malloc
@@ -101,6 +102,21 @@ def bench_fade(args: argparse.Namespace) -> int:
     theirs = [float(pyfade.fade(f)) for f in frames]
     pyfade_ms = median_ms(lambda: [pyfade.fade(f) for f in frames], args.runs, warmup=1) / len(frames)
     worst = max(abs(a - b) / abs(b) for a, b in zip(ours, theirs, strict=True))
+    compiled = None
+    if fitness.available:  # the tuning's fitness: the same densities from the compiled loops
+        levels = [
+            np.ascontiguousarray(f[: height // 8 * 8, : width // 8 * 8].transpose(2, 0, 1)) for f in frames
+        ]
+        params = fade.fade_parameters()
+
+        def compiled_densities() -> list[float]:
+            features = torch.from_numpy(np.stack([fitness.fade_features_of_levels(x) for x in levels]))
+            return fog_density_from_features(features, params.fogfree, params.foggy).tolist()
+
+        values = compiled_densities()
+        compiled_ms = median_ms(compiled_densities, args.runs, warmup=1) / len(frames)
+        compiled_worst = max(abs(a - b) / abs(b) for a, b in zip(values, theirs, strict=True))
+        compiled = (compiled_ms, compiled_worst)
     print(
         f"fogsight bench fade: {args.batch} frames of {width}x{height}, "
         f"median of {args.runs} runs, ms per image"
@@ -110,15 +126,22 @@ def bench_fade(args: argparse.Namespace) -> int:
     print(f"  torch, batched ({args.batch})         {torch_ms:8.1f} ms")
     print(f"  pyfade, one by one              {pyfade_ms:8.1f} ms")
     print(f"speed-up {pyfade_ms / torch_ms:.2f}x (target >= 3x); largest relative difference {worst:.2e}")
+    if compiled:
+        print(
+            f"  compiled loops (the tuning's fitness) {compiled[0]:.1f} ms, {pyfade_ms / compiled[0]:.2f}x "
+            f"pyfade; largest relative difference {compiled[1]:.2e}"
+        )
     return 0
 
 
 def bench_tune(args: argparse.Namespace) -> int:
-    """A particles x iterations PSO on one frame: batched torch dehazing + batched FADE, against the same
-    search particle by particle with pyfade as the fitness (timed over --baseline-iters iterations and
-    scaled to the full search: it takes minutes)."""
+    """A particles x iterations PSO on one frame, as `fogsight tune` runs it (batched dehazing, the
+    fitness on the compiled loops of model/fitness.py), with the fitness on the batched torch ops, and
+    the same search particle by particle with pyfade as the fitness (timed over --baseline-iters
+    iterations and scaled to the full search: it takes minutes)."""
     import pyfade
 
+    from fogsight.model import fitness
     from fogsight.model.dehaze import frame_to_image, image_to_frame
     from fogsight.model.fade import FadeDensity
     from fogsight.model.memory import retain_freed_memory
@@ -131,9 +154,6 @@ def bench_tune(args: argparse.Namespace) -> int:
     image = frame_to_image(torch.from_numpy(bench_frame(width, height)))
     dehaze, fade = Dehaze(), FadeDensity()
 
-    def batched(rows: torch.Tensor) -> torch.Tensor:
-        return mean_fade_of_restored([image], rows, dehaze, fade)
-
     def one_by_one(rows: torch.Tensor) -> torch.Tensor:
         values = []
         for row in rows.to(torch.float32):
@@ -142,20 +162,40 @@ def bench_tune(args: argparse.Namespace) -> int:
             values.append(float(pyfade.fade(frame)))
         return torch.tensor(values)
 
-    start = time.perf_counter()
-    swarm = particle_swarm(batched, LOWER, UPPER, args.particles, args.iters, seed=0)
-    ours = time.perf_counter() - start
-    start = time.perf_counter()
-    particle_swarm(one_by_one, LOWER, UPPER, args.particles, args.baseline_iters, seed=0)
-    baseline = (time.perf_counter() - start) * args.iters / args.baseline_iters
+    def search(fitness_of_rows, iterations: int):
+        start = time.perf_counter()
+        swarm = particle_swarm(fitness_of_rows, LOWER, UPPER, args.particles, iterations, seed=0)
+        return swarm, time.perf_counter() - start
+
+    rows: list[tuple[str, float, str]] = []
+    if fitness.available:
+        # Loading (or, the first time on a machine, compiling) the loops is timed apart.
+        start = time.perf_counter()
+        mean_fade_of_restored([image[..., :32, :32]], LOWER.reshape(1, -1), dehaze, fade, compiled=True)
+        load = time.perf_counter() - start
+        swarm, seconds = search(
+            lambda r: mean_fade_of_restored([image], r, dehaze, fade, compiled=True), args.iters
+        )
+        rows.append(("compiled fitness (fogsight tune)", seconds, f"best FADE {swarm.best_value:.4f}"))
+    swarm, seconds = search(lambda r: mean_fade_of_restored([image], r, dehaze, fade), args.iters)
+    rows.append(("batched torch dehazing + FADE", seconds, f"best FADE {swarm.best_value:.4f}"))
+    _, seconds = search(one_by_one, args.baseline_iters)
+    baseline = seconds * args.iters / args.baseline_iters
+    ours = rows[0][1]
     print(f"fogsight bench tune: {args.particles}x{args.iters} PSO on a {width}x{height} frame")
     print(f"machine: {machine_line()}; torch threads {torch.get_num_threads()}")
-    print(f"versions: {versions_line()}, pyfade {pyfade.__version__}")
-    print(f"  batched torch dehazing + FADE        {ours:8.1f} s   best FADE {swarm.best_value:.4f}")
+    numba_version = f", numba {fitness.numba.__version__}" if fitness.available else ", no numba"
+    print(f"versions: {versions_line()}, pyfade {pyfade.__version__}{numba_version}")
+    for name, seconds, note in rows:
+        print(f"  {name:<36} {seconds:8.1f} s   {note}")
     print(
-        f"  particle by particle, pyfade fitness {baseline:8.1f} s   "
+        f"  {'particle by particle, pyfade fitness':<36} {baseline:8.1f} s   "
         f"(timed over {args.baseline_iters} of {args.iters} iterations, scaled)"
     )
+    if fitness.available:
+        print(
+            f"  (loading the compiled loops took {load:.1f} s before the search; compiling them, once: ~20 s)"
+        )
     print(
         f"speed-up {baseline / ours:.1f}x (target >= 10x); "
         f"target <= 10 s: {'met' if ours <= 10 else 'missed'}"

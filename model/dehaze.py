@@ -484,6 +484,26 @@ def dehaze(
     Returns:
         DehazeResult with P restored images, transmissions and atmospheric lights.
     """
+    transmission, light, dark = refined_transmission(image, w_d, omega, patch, radius, eps, subsample)
+    return DehazeResult(recover(image, transmission, light, t0), transmission, light, dark)
+
+
+def refined_transmission(
+    image: torch.Tensor,
+    w_d: torch.Tensor,
+    omega: torch.Tensor,
+    patch: int = 3,
+    radius: int = 20,
+    eps: float = 1e-3,
+    subsample: int = 4,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """`dehaze` up to the recovery: steps 1–4 for one image and P parameter rows.
+
+    Args:
+        image: (1, 3, H, W) float in [0, 1], RGB; w_d, omega: (P,).
+    Returns:
+        transmission (P, 1, H, W) clamped to [0, 1], atmospheric light (P, 3), dark channel (1, 1, H, W).
+    """
     dark = dark_channel(image, patch)
     transmission, light = transmission_and_light(
         image.reshape(3, -1).t(),
@@ -497,8 +517,7 @@ def dehaze(
         eps,
         subsample,
     )
-    transmission = transmission.clamp(0.0, 1.0)
-    return DehazeResult(recover(image, transmission, light, t0), transmission, light, dark)
+    return transmission.clamp(0.0, 1.0), light, dark
 
 
 def dehaze_frame(

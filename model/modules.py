@@ -34,6 +34,10 @@ class Dehaze(nn.Module):
     def forward(self, image: torch.Tensor, w_d: torch.Tensor, omega: torch.Tensor, t0: torch.Tensor):
         return ops.dehaze(image, w_d, omega, t0, self.patch, self.radius, self.eps, self.subsample)
 
+    def transmission(self, image: torch.Tensor, w_d: torch.Tensor, omega: torch.Tensor):
+        """forward without the recovery: (transmission (P, 1, H, W), light (P, 3), dark (1, 1, H, W))."""
+        return ops.refined_transmission(image, w_d, omega, self.patch, self.radius, self.eps, self.subsample)
+
 
 class DehazeFrame(nn.Module):
     """The exported device graph: the camera's uint8 frame in, the restored uint8 frame out.

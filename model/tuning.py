@@ -17,6 +17,7 @@ from fogsight.runtime.images import read_image
 from fogsight.runtime.params import BOUNDS, DehazeParams
 from fogsight.runtime.version import __version__
 
+from . import fitness
 from .dehaze import frame_to_image
 from .fade import FadeDensity
 from .memory import retain_freed_memory
@@ -39,19 +40,30 @@ class TuneResult:
 
 
 def mean_fade_of_restored(
-    images: list[torch.Tensor], rows: torch.Tensor, dehaze: Dehaze, fade: FadeDensity
+    images: list[torch.Tensor],
+    rows: torch.Tensor,
+    dehaze: Dehaze,
+    fade: FadeDensity,
+    compiled: bool = False,
 ) -> torch.Tensor:
     """Mean FADE over the images of each parameter row: (N, 3) rows → (N,), one batched pass per image.
 
     Args:
         images: each (1, 3, H, W) float in [0, 1], RGB.
         rows: (N, 3) columns W_d, omega, t0.
+        compiled: the recovery and FADE by the compiled loops of model/fitness.py (the same numbers,
+            no gradient) where numba is installed; else, and by default, by `dehaze` and `fade`.
     """
     rows = rows.to(torch.float32)
     total = torch.zeros(rows.shape[0])
     for image in images:
-        restored = dehaze(image, rows[:, 0], rows[:, 1], rows[:, 2]).restored
-        total = total + fade(restored)
+        if compiled and fitness.available:
+            with torch.no_grad():
+                transmission, light, _ = dehaze.transmission(image, rows[:, 0], rows[:, 1])
+            density = fitness.fog_density_of_restored(image, transmission, light, rows[:, 2])
+            total = total + density.to(torch.float32)
+        else:
+            total = total + fade(dehaze(image, rows[:, 0], rows[:, 1], rows[:, 2]).restored)
     return total / len(images)
 
 
@@ -96,15 +108,20 @@ def tune(
     on_iteration=None,
     dehaze: Dehaze | None = None,
     fade: FadeDensity | None = None,
+    compiled: bool = True,
 ) -> TuneResult:
-    """PSO over (W_d, ω, t0) minimising the mean FADE of the restored images (inertia 0.5, c1 = c2 = 2)."""
+    """PSO over (W_d, ω, t0) minimising the mean FADE of the restored images (inertia 0.5, c1 = c2 = 2).
+
+    The swarm's fitness runs on the compiled loops of model/fitness.py when numba is installed and
+    `compiled` (the same numbers, about 2.5× faster); the input FADE and the refinement on the torch ops.
+    """
     dehaze = dehaze or Dehaze()
     fade = fade or FadeDensity()
     start = time.perf_counter()
     with torch.no_grad():
         input_fade = float(torch.stack([fade(image)[0] for image in images]).mean())
     swarm = particle_swarm(
-        lambda rows: mean_fade_of_restored(images, rows, dehaze, fade),
+        lambda rows: mean_fade_of_restored(images, rows, dehaze, fade, compiled),
         LOWER,
         UPPER,
         particles=particles,

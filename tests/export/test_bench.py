@@ -22,3 +22,15 @@ def test_bench_dehaze_reports_every_contender(dehaze_model, capsys):
 def test_bench_rejects_a_bad_size(capsys):
     assert main(["bench", "dehaze", "--size", "big"]) == 2
     assert "--size" in capsys.readouterr().err
+
+
+def test_bench_tune_reports_every_contender(capsys):
+    pytest.importorskip("pyfade")
+    args = ["bench", "tune", "--size", "64x48", "--particles", "3", "--iters", "2", "--baseline-iters", "1"]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    for contender in ("batched torch dehazing + FADE", "particle by particle, pyfade fitness", "speed-up"):
+        assert contender in out
+    from fogsight.model import fitness
+
+    assert ("compiled fitness (fogsight tune)" in out) == fitness.available
