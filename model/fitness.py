@@ -10,7 +10,8 @@ features agree with torch's to about 1e-6 and the density to about 1e-7. Forward
 refinement uses the torch ops.
 
 Host only, and optional: without numba `available` is False and the callers use the torch ops. The
-first call compiles the loops (about 15 s, cached on disk next to this file for later processes).
+first call compiles the loops (about 20 s; numba caches them on disk, later processes load them in
+under a second).
 """
 
 from __future__ import annotations
@@ -49,7 +50,7 @@ available = numba is not None
 
 # MATLAB's rgb2gray weights split as in `_matlab_grey`: a part on a 2⁻¹² grid and the remainder.
 _GREY_HIGH = np.array([round(w * 4096.0) / 4096.0 for w in _RGB2GRAY], np.float64)
-_GREY_LOW = np.array([w for w in _RGB2GRAY], np.float64) - _GREY_HIGH
+_GREY_LOW = np.array(_RGB2GRAY, np.float64) - _GREY_HIGH
 
 
 def _kernels():
