@@ -169,10 +169,7 @@ def bench_tune(args: argparse.Namespace) -> int:
 
     rows: list[tuple[str, float, str]] = []
     if fitness.available:
-        # Loading (or, the first time on a machine, compiling) the loops is timed apart.
-        start = time.perf_counter()
-        mean_fade_of_restored([image[..., :32, :32]], LOWER.reshape(1, -1), dehaze, fade, compiled=True)
-        load = time.perf_counter() - start
+        load = fitness.load()  # loading, or the first time on a machine compiling, timed apart
         swarm, seconds = search(
             lambda r: mean_fade_of_restored([image], r, dehaze, fade, compiled=True), args.iters
         )

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import functools
 import math
+import time
 
 import numpy as np
 import torch
@@ -392,6 +393,17 @@ def _constant_window_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 _CONSTANT_WINDOW_VARIANCE32 = np.float32(_CONSTANT_WINDOW_VARIANCE)
+
+
+def load() -> float:
+    """Compile the loops, or load them from numba's cache, now rather than at the first fitness call;
+    returns the seconds it took (a minute fraction once cached)."""
+    start = time.perf_counter()
+    image = torch.full((1, 3, 16, 16), 0.5)
+    image[..., ::2, :] = 0.25  # some texture, so that no branch of the loops is left uncompiled
+    transmission = torch.full((1, 1, 16, 16), 0.5)
+    fog_density_of_restored(image, transmission, torch.full((1, 3), 0.9), torch.full((1,), 0.1))
+    return time.perf_counter() - start
 
 
 def restored_levels(

@@ -208,6 +208,13 @@ def cli_tune(args: argparse.Namespace) -> int:
     if args.iters < 1 or args.particles < 1 or args.refine < 0:
         raise FogsightError("--iters and --particles must be at least 1, --refine at least 0")
     retain_freed_memory()
+    if fitness.available:
+        seconds = fitness.load()
+        if seconds > 2.0:
+            print(
+                f"compiled the PSO's fitness loops in {seconds:.0f} s (once: numba caches them)",
+                file=sys.stderr,
+            )
     frames = {name: read_image(name) for name in args.inputs}
     for name, frame in frames.items():
         if min(frame.shape[:2]) < 16:
