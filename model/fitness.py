@@ -83,12 +83,16 @@ def _kernels():
         return levels
 
     @njit
-    def grey_levels(planes, high, low):
-        """(3, H, W) uint8 → (H, W) float32 MATLAB grey levels (as `_matlab_grey`, in float32 steps)."""
+    def colour_planes(planes, high, low, weights):
+        """(3, H, W) uint8 → the MATLAB grey levels (H, W) float32 (as `_matlab_grey`, in float32 steps)
+        and the contrast energy's grey, yellow-blue and red-green channels (3, H, W) float32 (as
+        `_opponent_channels`)."""
         _, height, width = planes.shape
         grey = np.empty((height, width), np.float32)
+        channels = np.empty((3, height, width), np.float32)
         h0, h1, h2 = np.float32(high[0]), np.float32(high[1]), np.float32(high[2])
         l0, l1, l2 = np.float32(low[0]), np.float32(low[1]), np.float32(low[2])
+        wr, wg, wb = np.float32(weights[0]), np.float32(weights[1]), np.float32(weights[2])
         half = np.float32(0.5)
         for v in prange(height):
             for u in range(width):
@@ -100,7 +104,10 @@ def _kernels():
                 remainder = r * l0 + g * l1 + b * l2
                 level = whole + np.floor((shifted - whole) + remainder)
                 grey[v, u] = min(max(level, np.float32(0.0)), np.float32(255.0))
-        return grey
+                channels[0, v, u] = r * wr + g * wg + b * wb
+                channels[1, v, u] = (r + g) * half - b
+                channels[2, v, u] = r - g
+        return grey, channels
 
     @njit
     def local_moments(grey, column, row, radius):
@@ -172,26 +179,15 @@ def _kernels():
         return mscn, sigma, cv
 
     @njit_fused
-    def opponent_contrast(planes, weights, kernel, border):
-        """Contrast magnitude √(cx² + cy²) of grey, yellow-blue and red-green, float32, and the three
-        channels. Along each axis the frame is extended by pyfade's border_in (frame columns 1 … border−1
-        before, the last `border` after) and correlated with the reversed 20-tap kernel: output u reads
-        frame columns u + k − (border − 1), k = 0 … 19, an index before the frame shifted `border` on,
-        one after it `border` back. (3, H, W) both."""
-        _, height, width = planes.shape
+    def opponent_contrast(channels, kernel, border):
+        """Contrast magnitude √(cx² + cy²) of the three `colour_planes` channels (3, H, W) float32, and
+        each channel's peak (1 where it is 0). Along each axis the frame is extended by pyfade's
+        border_in (frame columns 1 … border−1 before, the last `border` after) and correlated with the
+        reversed 20-tap kernel: output u reads frame columns u + k − (border − 1), k = 0 … 19, an index
+        before the frame shifted `border` on, one after it `border` back."""
+        _, height, width = channels.shape
         taps = kernel.shape[0]
         lead = border - 1
-        channels = np.empty((3, height, width), np.float32)
-        wr, wg, wb = np.float32(weights[0]), np.float32(weights[1]), np.float32(weights[2])
-        half = np.float32(0.5)
-        for v in prange(height):
-            for u in range(width):
-                r = np.float32(planes[0, v, u])
-                g = np.float32(planes[1, v, u])
-                b = np.float32(planes[2, v, u])
-                channels[0, v, u] = r * wr + g * wg + b * wb
-                channels[1, v, u] = (r + g) * half - b
-                channels[2, v, u] = r - g
         contrast = np.empty((3, height, width), np.float32)
         row_peaks = np.empty((3, height), np.float32)
         tiny = np.float32(1e-18)
@@ -231,7 +227,7 @@ def _kernels():
         for c in range(3):
             peak = row_peaks[c].max()
             peaks[c] = peak if peak > 0 else np.float32(1.0)  # a constant channel: all below threshold
-        return contrast, peaks, channels
+        return contrast, peaks
 
     @njit
     def contrast_response(contrast, peaks, thresholds, semisaturation, min_response):
@@ -339,7 +335,7 @@ def _kernels():
 
     return (
         restored_levels,
-        grey_levels,
+        colour_planes,
         local_moments,
         pixel_maps,
         opponent_contrast,
@@ -361,15 +357,13 @@ def _compiled():
 def fade_features_of_levels(planes: np.ndarray) -> np.ndarray:
     """FADE's raw-then-log features of one frame's 8-bit levels. (3, H, W) uint8, H and W multiples of 8
     → (12, H/8, W/8) float64, NaN where `fade_features` has NaN."""
-    _, grey_levels, local_moments, pixel_maps, opponent_contrast, contrast_response, patch_features = (
+    _, colour_planes, local_moments, pixel_maps, opponent_contrast, contrast_response, patch_features = (
         _compiled()
     )
-    grey = grey_levels(planes, _GREY_HIGH, _GREY_LOW)
+    grey, channels = colour_planes(planes, _GREY_HIGH, _GREY_LOW, np.array(_CE_CHANNEL_WEIGHTS[0]))
     mu, moment = local_moments(grey, np.array(_MSCN_COLUMN_TAPS), np.array(_MSCN_ROW_TAPS), _MSCN_RADIUS)
     mscn, sigma, cv = pixel_maps(grey, mu, moment, *_constant_window_tables(), _CONSTANT_WINDOW_VARIANCE32)
-    kernel = np.array(_CE_TAPS[::-1], np.float32)
-    weights = np.array(_CE_CHANNEL_WEIGHTS[0])
-    contrast, peaks, channels = opponent_contrast(planes, weights, kernel, _CE_BORDER)
+    contrast, peaks = opponent_contrast(channels, np.array(_CE_TAPS[::-1], np.float32), _CE_BORDER)
     response = contrast_response(
         contrast,
         peaks,

@@ -72,3 +72,12 @@ def test_tuning_on_the_compiled_fitness_follows_the_same_search():
     eager = tune([image], particles=5, iterations=3, seed=1, compiled=False)
     assert compiled.history == pytest.approx(eager.history, rel=1e-5)
     assert compiled.params.as_dict() == pytest.approx(eager.params.as_dict(), rel=1e-9)
+
+
+def test_without_numba_the_tuning_runs_on_the_torch_ops(monkeypatch):
+    image = frame_to_image(torch.from_numpy(hazy_scene(48, 64, seed=8)))
+    expected = tune([image], particles=3, iterations=2, seed=2, compiled=False)
+    monkeypatch.setattr(fitness, "available", False)
+    monkeypatch.setattr(fitness, "fog_density_of_restored", None)  # any use of the loops would fail
+    result = tune([image], particles=3, iterations=2, seed=2)
+    assert result.history == expected.history
