@@ -81,3 +81,13 @@ def test_without_numba_the_tuning_runs_on_the_torch_ops(monkeypatch):
     monkeypatch.setattr(fitness, "fog_density_of_restored", None)  # any use of the loops would fail
     result = tune([image], particles=3, iterations=2, seed=2)
     assert result.history == expected.history
+
+
+def test_real_images_match_pyfade(real_hazy_images):
+    import pyfade
+
+    params = fade.load_fade_parameters(torch.float64)
+    for name, frame in real_hazy_images:
+        features = torch.from_numpy(fitness.fade_features_of_levels(_trimmed_levels(frame)))[None]
+        ours = float(fade.fog_density_from_features(features, params.fogfree, params.foggy)[0])
+        assert ours == pytest.approx(float(pyfade.fade(frame)), rel=1e-6), name
