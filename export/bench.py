@@ -88,7 +88,7 @@ def bench_fade(args: argparse.Namespace) -> int:
 
     from fogsight.model import fitness
     from fogsight.model.dehaze import frame_to_image
-    from fogsight.model.fade import FadeDensity, fog_density_from_features
+    from fogsight.model.fade import FadeDensity
     from fogsight.model.memory import retain_freed_memory
 
     retain_freed_memory()  # for both contenders: numpy allocates through the same malloc
@@ -104,14 +104,11 @@ def bench_fade(args: argparse.Namespace) -> int:
     worst = max(abs(a - b) / abs(b) for a, b in zip(ours, theirs, strict=True))
     compiled = None
     if fitness.available:  # the tuning's fitness: the same densities from the compiled loops
-        levels = [
-            np.ascontiguousarray(f[: height // 8 * 8, : width // 8 * 8].transpose(2, 0, 1)) for f in frames
-        ]
+        levels = np.stack([f.transpose(2, 0, 1) for f in frames])
         params = fade.fade_parameters()
 
         def compiled_densities() -> list[float]:
-            features = torch.from_numpy(np.stack([fitness.fade_features_of_levels(x) for x in levels]))
-            return fog_density_from_features(features, params.fogfree, params.foggy).tolist()
+            return fitness.fog_density_of_levels(levels, params).tolist()
 
         values = compiled_densities()
         compiled_ms = median_ms(compiled_densities, args.runs, warmup=1) / len(frames)

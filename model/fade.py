@@ -100,8 +100,11 @@ FEATURE_NAMES = (
     "colourfulness",
 )
 
-# MATLAB's rgb2gray weights (the rows of the inverse NTSC matrix), applied to 8-bit levels and rounded.
+# MATLAB's rgb2gray weights (the rows of the inverse NTSC matrix), applied to 8-bit levels and rounded;
+# split for an exact rounding (see `_matlab_grey`) into a part on a 2⁻¹² grid and the remainder.
 _RGB2GRAY = (0.298936021293775, 0.587043074451121, 0.114020904255103)
+_RGB2GRAY_HIGH = tuple(round(w * 4096.0) / 4096.0 for w in _RGB2GRAY)
+_RGB2GRAY_LOW = tuple(w - h for w, h in zip(_RGB2GRAY, _RGB2GRAY_HIGH, strict=True))
 # MSCN: 7×7 Gaussian window of σ = 7/6.
 _MSCN_RADIUS = 3
 _MSCN_SIGMA = 7.0 / 6.0
@@ -344,8 +347,7 @@ def _matlab_grey(levels: Tensor, rounded: Tensor) -> tuple[Tensor, Tensor]:
     2⁻¹² grid, whose products with 8-bit integers and their sum are exact, and a remainder below 2⁻¹³, so the
     rounding only looks at a fraction in [0, 1) plus a small remainder.
     """
-    high = [round(w * 4096.0) / 4096.0 for w in _RGB2GRAY]
-    low = [w - h for w, h in zip(_RGB2GRAY, high, strict=True)]
+    high, low = _RGB2GRAY_HIGH, _RGB2GRAY_LOW
     r, g, b = rounded[:, 0:1], rounded[:, 1:2], rounded[:, 2:3]
     shifted = r * high[0] + g * high[1] + b * high[2] + 0.5
     whole = torch.floor(shifted)

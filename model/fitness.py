@@ -16,7 +16,6 @@ under a second).
 
 from __future__ import annotations
 
-import functools
 import math
 import time
 
@@ -35,8 +34,10 @@ from .fade import (
     _MSCN_COLUMN_TAPS,
     _MSCN_RADIUS,
     _MSCN_ROW_TAPS,
-    _RGB2GRAY,
+    _RGB2GRAY_HIGH,
+    _RGB2GRAY_LOW,
     PATCH,
+    ConstantWindowTable,
     FadeParameters,
     fog_density_from_features,
     load_fade_parameters,
@@ -48,10 +49,6 @@ except ImportError:  # the host extra without numba: callers use the torch ops
     numba = None
 
 available = numba is not None
-
-# MATLAB's rgb2gray weights split as in `_matlab_grey`: a part on a 2⁻¹² grid and the remainder.
-_GREY_HIGH = np.array([round(w * 4096.0) / 4096.0 for w in _RGB2GRAY], np.float64)
-_GREY_LOW = np.array(_RGB2GRAY, np.float64) - _GREY_HIGH
 
 
 def _kernels():
@@ -354,15 +351,20 @@ def _compiled():
     return _COMPILED
 
 
-def fade_features_of_levels(planes: np.ndarray) -> np.ndarray:
-    """FADE's raw-then-log features of one frame's 8-bit levels. (3, H, W) uint8, H and W multiples of 8
+def fade_features_of_levels(planes: np.ndarray, constant_windows: ConstantWindowTable) -> np.ndarray:
+    """FADE's log(1 + x) features of one frame's 8-bit levels. (3, H, W) uint8, H and W multiples of 8
     → (12, H/8, W/8) float64, NaN where `fade_features` has NaN."""
     _, colour_planes, local_moments, pixel_maps, opponent_contrast, contrast_response, patch_features = (
         _compiled()
     )
-    grey, channels = colour_planes(planes, _GREY_HIGH, _GREY_LOW, np.array(_CE_CHANNEL_WEIGHTS[0]))
+    grey, channels = colour_planes(
+        planes, np.array(_RGB2GRAY_HIGH), np.array(_RGB2GRAY_LOW), np.array(_CE_CHANNEL_WEIGHTS[0])
+    )
     mu, moment = local_moments(grey, np.array(_MSCN_COLUMN_TAPS), np.array(_MSCN_ROW_TAPS), _MSCN_RADIUS)
-    mscn, sigma, cv = pixel_maps(grey, mu, moment, *_constant_window_tables(), _CONSTANT_WINDOW_VARIANCE32)
+    # The tables in float32, as torch uses them.
+    table = constant_windows
+    tables = (t.detach().cpu().numpy().astype(np.float32) for t in (table.sigma, table.mscn, table.cv))
+    mscn, sigma, cv = pixel_maps(grey, mu, moment, *tables, np.float32(_CONSTANT_WINDOW_VARIANCE))
     contrast, peaks = opponent_contrast(channels, np.array(_CE_TAPS[::-1], np.float32), _CE_BORDER)
     response = contrast_response(
         contrast,
@@ -374,21 +376,6 @@ def fade_features_of_levels(planes: np.ndarray) -> np.ndarray:
     return patch_features(grey, mscn, sigma, cv, response, channels, planes)
 
 
-@functools.cache
-def _parameters() -> FadeParameters:
-    return load_fade_parameters(torch.float64)
-
-
-@functools.cache
-def _constant_window_tables() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """pyfade's σ, MSCN and σ/μ of constant windows by grey level, float32 as torch uses them."""
-    table = load_fade_parameters().constant_windows
-    return table.sigma.numpy(), table.mscn.numpy(), table.cv.numpy()
-
-
-_CONSTANT_WINDOW_VARIANCE32 = np.float32(_CONSTANT_WINDOW_VARIANCE)
-
-
 def load() -> float:
     """Compile the loops, or load them from numba's cache, now rather than at the first fitness call;
     returns the seconds it took (a minute fraction once cached)."""
@@ -396,7 +383,8 @@ def load() -> float:
     image = torch.full((1, 3, 16, 16), 0.5)
     image[..., ::2, :] = 0.25  # some texture, so that no branch of the loops is left uncompiled
     transmission = torch.full((1, 1, 16, 16), 0.5)
-    fog_density_of_restored(image, transmission, torch.full((1, 3), 0.9), torch.full((1,), 0.1))
+    light, t0 = torch.full((1, 3), 0.9), torch.full((1,), 0.1)
+    fog_density_of_restored(image, transmission, light, t0, load_fade_parameters())
     return time.perf_counter() - start
 
 
@@ -417,19 +405,26 @@ def restored_levels(
         return _compiled()[0](*(np.ascontiguousarray(a.to(torch.float32).numpy()) for a in arrays))
 
 
-def fog_density_of_restored(
-    image: torch.Tensor, transmission: torch.Tensor, light: torch.Tensor, t0: torch.Tensor
-) -> torch.Tensor:
-    """FADE density of each restored frame `recover(image, transmission, light, t0)`, as `FadeDensity`
-    gives it (needs numba: see `available`). Arguments as `restored_levels`, H and W ≥ 16.
-
-    Returns:
-        (P,) float64.
-    """
-    params = _parameters()
-    levels = restored_levels(image, transmission, light, t0)
+def fog_density_of_levels(levels: np.ndarray, params: FadeParameters) -> torch.Tensor:
+    """FADE density of each frame of 8-bit levels, as `FadeDensity` with `params` gives it (needs numba:
+    see `available`). (N, 3, H, W) uint8, H and W ≥ 16 (trimmed to whole patches) → (N,) float64."""
     height, width = (levels.shape[-2] // PATCH) * PATCH, (levels.shape[-1] // PATCH) * PATCH
     features = np.stack(
-        [fade_features_of_levels(np.ascontiguousarray(frame[:, :height, :width])) for frame in levels]
+        [
+            fade_features_of_levels(np.ascontiguousarray(frame[:, :height, :width]), params.constant_windows)
+            for frame in levels
+        ]
     )
     return fog_density_from_features(torch.from_numpy(features), params.fogfree, params.foggy)
+
+
+def fog_density_of_restored(
+    image: torch.Tensor,
+    transmission: torch.Tensor,
+    light: torch.Tensor,
+    t0: torch.Tensor,
+    params: FadeParameters,
+) -> torch.Tensor:
+    """FADE density of each restored frame `recover(image, transmission, light, t0)`: `restored_levels`'
+    arguments, H and W ≥ 16, and FADE's `params`. Returns (P,) float64."""
+    return fog_density_of_levels(restored_levels(image, transmission, light, t0), params)

@@ -60,7 +60,8 @@ def mean_fade_of_restored(
         if compiled and fitness.available:
             with torch.no_grad():
                 transmission, light, _ = dehaze.transmission(image, rows[:, 0], rows[:, 1])
-            density = fitness.fog_density_of_restored(image, transmission, light, rows[:, 2])
+            params = fade.fade_parameters()
+            density = fitness.fog_density_of_restored(image, transmission, light, rows[:, 2], params)
             total = total + density.to(torch.float32)
         else:
             total = total + fade(dehaze(image, rows[:, 0], rows[:, 1], rows[:, 2]).restored)

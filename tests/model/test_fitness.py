@@ -29,8 +29,8 @@ def _trimmed_levels(frame: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("name", sorted(GENERATED))
 def test_features_match_the_torch_features(name):
     frame = GENERATED[name]
-    ours = fitness.fade_features_of_levels(_trimmed_levels(frame))
     params = fade.load_fade_parameters()
+    ours = fitness.fade_features_of_levels(_trimmed_levels(frame), params.constant_windows)
     image = torch.from_numpy(frame).permute(2, 0, 1).unsqueeze(0)
     with torch.no_grad():
         theirs = fade.fade_features(image, params.constant_windows)[0].double().numpy()
@@ -62,7 +62,9 @@ def test_restored_levels_and_density_match_recover_and_fade_density(frames):
             _, expected_levels = fade._to_levels(restored, None)
         levels = fitness.restored_levels(image, transmission, light, ROWS[:, 2])
         np.testing.assert_array_equal(levels, expected_levels.to(torch.uint8).numpy())
-        got = fitness.fog_density_of_restored(image, transmission, light, ROWS[:, 2])
+        got = fitness.fog_density_of_restored(
+            image, transmission, light, ROWS[:, 2], density.fade_parameters()
+        )
         torch.testing.assert_close(got, expected, rtol=1e-5, atol=0)
 
 
@@ -88,6 +90,5 @@ def test_real_images_match_pyfade(real_hazy_images):
 
     params = fade.load_fade_parameters(torch.float64)
     for name, frame in real_hazy_images:
-        features = torch.from_numpy(fitness.fade_features_of_levels(_trimmed_levels(frame)))[None]
-        ours = float(fade.fog_density_from_features(features, params.fogfree, params.foggy)[0])
+        ours = float(fitness.fog_density_of_levels(frame.transpose(2, 0, 1)[None], params)[0])
         assert ours == pytest.approx(float(pyfade.fade(frame)), rel=1e-6), name
