@@ -6,11 +6,14 @@ Dehazing removes the airlight, so a restored road is darker than the foggy one; 
 the parameters guarantees the ratio, as the darkening depends on the scene's atmospheric light and
 transmission, so the guard acts on the view: where the restored road is too dark, the view is the
 blend α·restored + (1 − α)·frame with the largest α that keeps the ratio (the luma is linear in the
-channels, so α is solved exactly; half a level of margin covers the rounding to uint8).
+channels, so α is solved exactly; half a level of margin covers the rounding to uint8). The means
+and the blend are OpenCV's (`cv2.mean` on the region's view, `cv2.addWeighted`: one pass each, where
+numpy's float copies of the frame cost the loop about ten times as much).
 """
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 MIN_ROAD_LUMA_RATIO = 0.8
@@ -27,7 +30,7 @@ def road_region(height: int, width: int, band: tuple[int, int], band_top: int) -
 
 
 def _mean_luma(pixels: np.ndarray) -> float:
-    return float(pixels.reshape(-1, 3).mean(axis=0, dtype=np.float64) @ _LUMA)
+    return float(np.dot(cv2.mean(pixels)[:3], _LUMA))
 
 
 def keep_road_bright(
@@ -47,5 +50,4 @@ def keep_road_bright(
     if after >= floor:
         return restored, 1.0
     alpha = (before - floor) / (before - after)
-    view = alpha * restored.astype(np.float32) + (1.0 - alpha) * frame.astype(np.float32)
-    return (view + 0.5).astype(np.uint8), alpha
+    return cv2.addWeighted(restored, alpha, frame, 1.0 - alpha, 0.0), alpha
