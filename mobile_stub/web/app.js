@@ -1,6 +1,6 @@
 // The page: sources (rear camera, a picked video or images), the worker, the overlay, the messages.
 // window.fogsight holds what the page did (records, messages, timings) for `fogsight web check`.
-import { advisoryText, checkCamera, CAMERA_KEYS } from "./fogsight-core.js";
+import { advisoryText, checkCamera, daylightProblem, CAMERA_KEYS } from "./fogsight-core.js";
 
 const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
@@ -112,37 +112,104 @@ async function startWorker(camera) {
 }
 
 // -- one frame ------------------------------------------------------------------------------
+//
+// The frames go through three stages: the source's decoding (the browser's own threads), the
+// capture here (draw at the camera's size, read the pixels, RGBA → RGB, the blank and daylight
+// checks) and the worker (the graphs and the temporal logic). While the worker runs frame i the page
+// decodes and captures frame i + 1 (`pipeline`), so the rate is that of the slowest stage, not of
+// their sum. The frame buffers are transferred, never copied.
 
 const view = $("view");
 const viewContext = view.getContext("2d", { willReadFrequently: true });
+let captureContext = null; // offscreen, the camera's size: the view keeps the frame being shown
 let recentRecords = [];
 
-/** Draws `source` on the view at the camera's size, sends its pixels to the worker, draws the result. */
-async function processFrame(source, sourceWidth, sourceHeight, index, t, dropped = 0, timing = {}) {
+const blank = (level) =>
+  level === 0 ? "all black (covered lens or no signal?)" : level === 255 ? "all white (overexposed or blinded sensor?)" : `every pixel is ${level}`;
+
+/** RGBA pixels → RGB levels, and the one level of a blank frame (null when there are several): as
+ * every alpha is 255, the frame is blank when each pixel's 32-bit word is the first one's and that
+ * pixel is grey (a real frame differs at its second pixel, so the test costs nothing). */
+function toRgb(rgba) {
+  const rgb = new Uint8Array((rgba.length / 4) * 3);
+  for (let i = 0, j = 0; i < rgba.length; i += 4, j += 3) {
+    rgb[j] = rgba[i]; rgb[j + 1] = rgba[i + 1]; rgb[j + 2] = rgba[i + 2];
+  }
+  const words = new Uint32Array(rgba.buffer, rgba.byteOffset, rgba.length / 4);
+  let level = rgba[0] === rgba[1] && rgba[1] === rgba[2] ? rgba[0] : null;
+  for (let i = 1; level !== null && i < words.length; i += 1) {
+    if (words[i] !== words[0]) level = null;
+  }
+  return { rgb, level };
+}
+
+function toRgba(rgb) {
+  const rgba = new Uint8ClampedArray((rgb.length / 3) * 4);
+  for (let i = 0, j = 0; j < rgb.length; i += 4, j += 3) {
+    rgba[i] = rgb[j]; rgba[i + 1] = rgb[j + 1]; rgba[i + 2] = rgb[j + 2]; rgba[i + 3] = 255;
+  }
+  return rgba;
+}
+
+/** `source` drawn at the camera's size and read: the frame to send to the worker (its RGB levels, or
+ * the reason it is not measured) and the RGBA image the view shows with its result. */
+function captureFrame(source, sourceWidth, sourceHeight, index, t, dropped = 0, timing = {}) {
   const arrived = performance.now();
   const { width, height } = page.camera;
   let note = null;
   if (sourceWidth !== width || sourceHeight !== height) {
     note = `resized from ${sourceWidth}×${sourceHeight} to the camera's ${width}×${height}`;
   }
-  viewContext.drawImage(source, 0, 0, width, height);
-  const pixels = viewContext.getImageData(0, 0, width, height).data;
+  captureContext.drawImage(source, 0, 0, width, height);
+  const image = captureContext.getImageData(0, 0, width, height);
+  const { rgb, level } = toRgb(image.data);
+  const frame = { message: { type: "frame", index, t, note, dropped }, image, arrived, timing };
+  if (level !== null) {
+    frame.message.reason = `blank frame: ${blank(level)}`;
+  } else {
+    // Koschmieder's law needs daylight: a dark, backlit or overexposed frame or a covered lens is not
+    // measured (runtime/pipeline.py: no_estimate with the reason, nothing updated).
+    const problem = daylightProblem(rgb, width, height);
+    if (problem !== null) Object.assign(frame.message, { reason: problem, status: "no_estimate" });
+    else frame.message.rgb = rgb.buffer;
+  }
   timing.capture_ms = performance.now() - arrived;
-  const sent = performance.now();
-  const reply = await ask({ type: "frame", index, t, rgba: pixels.buffer, note, dropped }, [pixels.buffer]);
-  timing.worker_roundtrip_ms = performance.now() - sent;
-  reply.timing = { ...reply.timing, ...timing };
-  show(reply, arrived);
+  return frame;
 }
 
-async function badFrame(index, t, reason) {
-  const arrived = performance.now();
-  viewContext.fillStyle = "#181818";
-  viewContext.fillRect(0, 0, view.width, view.height);
-  show(await ask({ type: "frame", index, t, reason }), arrived);
+/** A frame the source could not give: a bad_frame record with the reason, a dark view. */
+function badFrame(index, t, reason) {
+  return { message: { type: "frame", index, t, reason }, image: null, arrived: performance.now(), timing: {} };
 }
 
-function show(reply, arrived) {
+function send(frame) {
+  frame.sent = performance.now();
+  return ask(frame.message, frame.message.rgb ? [frame.message.rgb] : []);
+}
+
+/** The frames `next()` gives (a promise of a captured frame, or of null at the end) through the
+ * worker, the next one made while the worker runs the current one. */
+async function pipeline(next) {
+  let frame = await next();
+  let reply = frame && send(frame);
+  while (frame) {
+    const following = next(); // decoding and capturing frame i + 1 while the worker runs frame i
+    const result = await reply;
+    result.timing = { ...result.timing, ...frame.timing, worker_roundtrip_ms: performance.now() - frame.sent };
+    const shown = frame;
+    frame = await following;
+    reply = frame && send(frame); // the worker gets frame i + 1 before the page draws frame i
+    show(result, shown);
+  }
+}
+
+function show(reply, frame) {
+  const { arrived, image } = frame;
+  if (image) viewContext.putImageData(image, 0, 0);
+  else {
+    viewContext.fillStyle = "#181818";
+    viewContext.fillRect(0, 0, view.width, view.height);
+  }
   const record = reply.record;
   const now = performance.now();
   record.latency_ms = Math.round((now - arrived) * 1e3) / 1e3;
@@ -156,7 +223,7 @@ function show(reply, arrived) {
   if (reply.dehazed) {
     const dehazed = $("dehazed");
     dehazed.hidden = false;
-    dehazed.getContext("2d").putImageData(new ImageData(new Uint8ClampedArray(reply.dehazed), view.width, view.height), 0, 0);
+    dehazed.getContext("2d").putImageData(new ImageData(toRgba(new Uint8Array(reply.dehazed)), view.width, view.height), 0, 0);
   }
   let text = advisoryText(record);
   if (record.status === "bad_frame") text = `bad frame: ${record.reason}`;
@@ -207,6 +274,7 @@ async function begin() {
   view.height = page.camera.height;
   $("dehazed").width = page.camera.width;
   $("dehazed").height = page.camera.height;
+  captureContext = new OffscreenCanvas(page.camera.width, page.camera.height).getContext("2d", { willReadFrequently: true });
   await startWorker(page.camera);
 }
 
@@ -214,19 +282,23 @@ async function runImages(files) {
   await begin();
   const fps = Number($("fps").value) || 25;
   const sorted = [...files].sort((a, b) => (a.name < b.name ? -1 : a.name > b.name ? 1 : 0));
-  for (const [index, file] of sorted.entries()) {
-    let bitmap;
+  let index = 0;
+  await pipeline(async () => {
+    if (index >= sorted.length) return null;
+    const [i, file] = [index, sorted[index]];
+    index += 1;
     const decoding = performance.now();
+    let bitmap;
     try {
       bitmap = await createImageBitmap(file, { colorSpaceConversion: "none", premultiplyAlpha: "none" });
     } catch {
-      await badFrame(index, index / fps, `cannot decode ${file.name}`);
-      continue;
+      return badFrame(i, i / fps, `cannot decode ${file.name}`);
     }
-    const decodeMs = performance.now() - decoding;
-    await processFrame(bitmap, bitmap.width, bitmap.height, index, index / fps, 0, { decode_ms: decodeMs });
+    const timing = { decode_ms: performance.now() - decoding };
+    const frame = captureFrame(bitmap, bitmap.width, bitmap.height, i, i / fps, 0, timing);
     bitmap.close();
-  }
+    return frame;
+  });
 }
 
 function once(target, ok, failed = "error") {
@@ -251,16 +323,19 @@ async function runVideo(file) {
   }
   await begin();
   const frames = Math.floor(video.duration * fps + 1e-6);
-  for (let index = 0; index < frames; index += 1) {
-    video.currentTime = index / fps + 0.25 / fps;
+  let index = 0;
+  await pipeline(async () => {
+    if (index >= frames) return null;
+    const i = index;
+    index += 1;
+    video.currentTime = i / fps + 0.25 / fps;
     try {
       await once(video, "seeked");
     } catch {
-      await badFrame(index, index / fps, `the video could not be decoded at ${(index / fps).toFixed(2)} s`);
-      continue;
+      return badFrame(i, i / fps, `the video could not be decoded at ${(i / fps).toFixed(2)} s`);
     }
-    await processFrame(video, video.videoWidth, video.videoHeight, index, index / fps);
-  }
+    return captureFrame(video, video.videoWidth, video.videoHeight, i, i / fps);
+  });
 }
 
 const CAMERA_MESSAGES = {
@@ -271,7 +346,8 @@ const CAMERA_MESSAGES = {
   SecurityError: "The camera needs a secure page (https or localhost).",
 };
 
-/** The rear camera, live: a new frame goes to the worker when it is free; the others are dropped. */
+/** The rear camera, live: the newest frame is captured while the worker runs the one before; the
+ * frames in between are dropped. */
 async function runCamera() {
   if (!navigator.mediaDevices?.getUserMedia) {
     showMessage("This browser offers no camera access (getUserMedia): open the page over https or localhost.");
@@ -296,13 +372,15 @@ async function runCamera() {
   let index = 0;
   let presented = null;
   const maxFrames = Number(params.get("frames") ?? Infinity);
-  while (index < maxFrames && stream.active) {
+  await pipeline(async () => {
+    if (index >= maxFrames || !stream.active) return null;
     const metadata = await new Promise((resolve) => video.requestVideoFrameCallback((now, meta) => resolve(meta)));
     const dropped = presented === null ? 0 : Math.max(0, metadata.presentedFrames - presented - 1);
     presented = metadata.presentedFrames;
-    await processFrame(video, video.videoWidth, video.videoHeight, index, (performance.now() - started) / 1e3, dropped);
+    const t = (performance.now() - started) / 1e3;
     index += 1;
-  }
+    return captureFrame(video, video.videoWidth, video.videoHeight, index - 1, t, dropped);
+  });
   for (const track of stream.getTracks()) track.stop();
 }
 

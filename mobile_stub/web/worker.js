@@ -1,7 +1,7 @@
 // The page's Web Worker: the exported graphs in onnxruntime-web (WebAssembly) and the temporal logic
 // of fogsight-core.js, one record per frame in the schema of `fogsight run --jsonl`.
 import * as ort from "./ort/ort.wasm.min.mjs";
-import { FogLogic, DEFAULT_MIN_VP_LINES, daylightProblem } from "./fogsight-core.js";
+import { FogLogic, DEFAULT_MIN_VP_LINES } from "./fogsight-core.js";
 import { checkModel } from "./onnx-metadata.js";
 
 // The outputs the temporal logic reads (runtime/spec.py VISIBILITY declares them, and more).
@@ -87,41 +87,17 @@ async function init(message) {
   };
 }
 
-const blank = (level) =>
-  level === 0 ? "all black (covered lens or no signal?)" : level === 255 ? "all white (overexposed or blinded sensor?)" : `every pixel is ${level}`;
-
-function toRgb(rgba) {
-  const rgb = new Uint8Array((rgba.length / 4) * 3);
-  let low = 255;
-  let high = 0;
-  for (let i = 0, j = 0; i < rgba.length; i += 4, j += 3) {
-    const r = rgba[i], g = rgba[i + 1], b = rgba[i + 2];
-    rgb[j] = r; rgb[j + 1] = g; rgb[j + 2] = b;
-    low = Math.min(low, r, g, b);
-    high = Math.max(high, r, g, b);
-  }
-  return { rgb, low, high };
-}
-
-function toRgba(rgb) {
-  const rgba = new Uint8ClampedArray((rgb.length / 3) * 4);
-  for (let i = 0, j = 0; j < rgb.length; i += 4, j += 3) {
-    rgba[i] = rgb[j]; rgba[i + 1] = rgb[j + 1]; rgba[i + 2] = rgb[j + 2]; rgba[i + 3] = 255;
-  }
-  return rgba;
-}
-
+/** One frame: the page sends its RGB levels (it has already found a blank or non-daylight frame and
+ * sends the reason and status instead), the worker runs the graphs and the temporal logic. */
 async function frame(message) {
   const received = performance.now();
   const { camera, logic } = state;
   const options = { dropped: message.dropped ?? 0, note: message.note ?? null };
-  if (message.reason !== undefined) return { type: "result", ...logic.bad(message.index, message.t, message.reason, options) };
-  const { rgb, low, high } = toRgb(new Uint8Array(message.rgba));
-  if (low === high) return { type: "result", ...logic.bad(message.index, message.t, `blank frame: ${blank(low)}`, options) };
-  // Koschmieder's law needs daylight: a dark, backlit or overexposed frame or a covered lens is not
-  // measured (runtime/pipeline.py: no_estimate with the reason, nothing updated).
-  const problem = daylightProblem(rgb, camera.width, camera.height);
-  if (problem !== null) return { type: "result", ...logic.bad(message.index, message.t, problem, { ...options, status: "no_estimate" }) };
+  if (message.reason !== undefined) {
+    const status = message.status ?? "bad_frame";
+    return { type: "result", ...logic.bad(message.index, message.t, message.reason, { ...options, status }) };
+  }
+  const rgb = new Uint8Array(message.rgb);
   const frameTensor = new ort.Tensor("uint8", rgb, [camera.height, camera.width, 3]);
   const timing = {};
   let outputs;
@@ -140,7 +116,8 @@ async function frame(message) {
     t0 = performance.now();
     const frameInput = state.dehaze.metadata.inputs[0].name;
     const restored = await state.dehaze.session.run({ [frameInput]: frameTensor, ...state.dehaze.feed }, ["restored"]);
-    dehazed = toRgba(restored.restored.data).buffer;
+    const levels = restored.restored.data; // RGB: the page makes the RGBA it draws
+    dehazed = levels.byteLength === levels.buffer.byteLength ? levels.buffer : levels.slice().buffer;
     timing.dehaze_ms = performance.now() - t0;
   }
   timing.worker_ms = performance.now() - received;
