@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -12,23 +11,10 @@ import numpy as np
 import onnxruntime as ort
 import torch
 
-from fogsight.export.bench.kit import Report, bench_frame, median_ms, parse_size
+from fogsight.export.bench.kit import Report, bench_frame, median_ms, parse_size, reference_dehazing
 from fogsight.runtime.errors import FogsightError
 from fogsight.runtime.params import DehazeParams
 from fogsight.runtime.spec import DEHAZE
-
-
-def _reference_dehaze():
-    """The numpy/OpenCV dehazing of the test oracles (tests/oracles), from a source checkout; None from
-    an installed package, which does not ship the tests."""
-    root = Path(__file__).resolve().parents[2]
-    if not (root / "tests" / "oracles" / "dehaze_reference.py").is_file():
-        return None
-    if str(root) not in sys.path:
-        sys.path.insert(0, str(root))
-    from tests.oracles.dehaze_reference import reference_dehaze
-
-    return reference_dehaze
 
 
 def bench_dehaze(runs: int = 30, size: str = "640x480", json_path: str | None = None) -> int:
@@ -75,7 +61,7 @@ def bench_dehaze(runs: int = 30, size: str = "640x480", json_path: str | None = 
                 )
             )
     torch.set_num_threads(previous)
-    reference_dehaze = _reference_dehaze()
+    reference_dehaze = reference_dehazing()
     if reference_dehaze is not None:
         rows.append(
             (

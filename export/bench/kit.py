@@ -14,6 +14,7 @@ import json
 import os
 import platform
 import statistics
+import sys
 import time
 import tomllib
 from collections.abc import Callable
@@ -90,6 +91,19 @@ def bench_camera(width: int, height: int):
 def bench_frame(width: int, height: int, k: float = 0.03) -> np.ndarray:
     """A foggy road frame from the synthetic drive generator, (H, W, 3) uint8 RGB."""
     return SynthDrive(bench_camera(width, height), k=float(k), frames=1, vehicle_m=40.0).render(0)[0]
+
+
+def reference_dehazing():
+    """The numpy/OpenCV dehazing of the test oracles (tests/oracles), from a source checkout; None from
+    an installed package, which does not ship the tests."""
+    root = Path(__file__).resolve().parents[2]
+    if not (root / "tests" / "oracles" / "dehaze_reference.py").is_file():
+        return None
+    if str(root) not in sys.path:
+        sys.path.insert(0, str(root))
+    from tests.oracles.dehaze_reference import reference_dehaze
+
+    return reference_dehaze
 
 
 def targets(bench: str) -> dict[str, dict[str, Any]]:

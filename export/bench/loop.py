@@ -14,7 +14,14 @@ from pathlib import Path
 
 import numpy as np
 
-from fogsight.export.bench.kit import Report, bench_camera, parse_size
+from fogsight.export.bench.kit import (
+    Report,
+    bench_camera,
+    bench_frame,
+    median_ms,
+    parse_size,
+    reference_dehazing,
+)
 from fogsight.mobile_stub.app import JsonlSink, PhoneApp
 from fogsight.mobile_stub.synth import SynthDrive, k_ramp
 from fogsight.runtime.camera import Camera
@@ -70,9 +77,14 @@ def bench_loop(
     json_path: str | None = None,
 ) -> int:
     """The app loop's fps and latency for each thread count, with and without dehazing (and FADE every
-    25 frames); the median of ``repeats`` runs of ``frames`` frames each."""
+    25 frames); the median of ``repeats`` runs of ``frames`` frames each. With dehazing the whole
+    frame's time is also given as a share of the numpy/OpenCV dehazing reference's alone (the last
+    row of `fogsight bench dehaze`, on its frame), timed after each run (a ratio that survives a
+    change of load)."""
     camera = bench_camera(*parse_size(size))
     images = drive_frames(camera, distinct)
+    reference = reference_dehazing()
+    reference_frame = bench_frame(camera.width, camera.height)
     report = Report(
         "loop",
         f"app loop at {camera.width}×{camera.height}: {frames} frames per run (every frame, no camera "
@@ -81,22 +93,39 @@ def bench_loop(
     )
     for count in _parse_threads(threads):
         for dehaze in (False, True):
-            runs = []
+            runs, reference_ms = [], []
             for _ in range(repeats):  # a fresh pipeline each time: the filters start empty
                 app = PhoneApp(_pipeline(camera, count, dehaze))
                 runs.append(app.run(FrameCycle(images, frames)))
+                if dehaze and reference is not None:
+                    params = app.pipeline.dehazer.params
+                    reference_ms.append(
+                        median_ms(lambda p=params: reference(reference_frame, p.W_d, p.omega, p.t0), 5, 1)
+                    )
             middle = sorted(runs, key=lambda s: s.fps)[len(runs) // 2]
             fps = statistics.median(s.fps for s in runs)
+            shares = {}
+            if reference_ms:
+                shares["reference_dehaze_ms"] = statistics.median(reference_ms)
+                shares["frame_over_reference"] = 1e3 / fps / shares["reference_dehaze_ms"]
             report.row(
                 threads=count,
                 dehaze="yes" if dehaze else "no",
                 fps=fps,
                 p50_latency_ms=middle.p50_latency_ms,
                 p95_latency_ms=middle.p95_latency_ms,
+                **shares,
             )
             if count == 1 and (camera.width, camera.height) == (640, 480):
                 report.figure("fps_1_thread_dehaze" if dehaze else "fps_1_thread", fps)
-    return report.finish(json_path, float_format="{:.1f}")
+                if shares:
+                    report.figure("frame_over_reference_dehaze", shares["frame_over_reference"])
+    if reference is None:
+        report.note("the numpy/OpenCV reference was not timed (a test oracle, in a source checkout's tests/)")
+    report.note(
+        "frame_over_reference: 1 / fps (the whole frame, FADE included) over the reference's median ms"
+    )
+    return report.finish(json_path, float_format="{:.2f}")
 
 
 def rss_mb() -> float:
