@@ -64,6 +64,7 @@ from .hough import (
     hough_accumulator,
     hough_lines,
     refine_lines,
+    silent_normals,
 )
 from .koschmieder import (
     FitRows,
@@ -122,6 +123,7 @@ __all__ = [
     "non_maximum_suppression",
     "refine_lines",
     "running_max_down",
+    "silent_normals",
     "smooth_rows",
     "vanishing_point",
     "visibility_from_rows",

@@ -9,7 +9,7 @@ from typing import NamedTuple
 import torch
 
 from .edges import Edges, canny_deriche, deriche_radius, frame_grey
-from .hough import edge_pixels, hough_accumulator, hough_lines, refine_lines
+from .hough import edge_pixels, hough_accumulator, hough_lines, refine_lines, silent_normals
 from .koschmieder import band_profile, inflection, visibility_from_rows
 from .region import blocking_edges, growth_conditions, widest_band
 from .roi import region_of_interest
@@ -122,7 +122,8 @@ def estimate_visibility(
     rows = height - top_row
     edges = canny_deriche(grey, h.deriche_alpha, t(h.canny_low), t(h.canny_high), h.hysteresis_rounds)
     diagonal = (torch.zeros((), device=frame.device) + height * height + width * width).sqrt()
-    pixels = edge_pixels(edges, height // 2 - top_row, top_row, height)
+    silent = silent_normals(h.min_line_angle_deg, h.vote_spread, h.theta_bins)
+    pixels = edge_pixels(edges, height // 2 - top_row, top_row, height, silent)
     votes = hough_accumulator(pixels, h.theta_bins, h.rho_bins, h.vote_spread, diagonal)
     lines = hough_lines(votes, height, width, h.lines, h.peak_window, t(h.min_votes), h.min_line_angle_deg)
     bin_width = math.pi / h.theta_bins

@@ -25,7 +25,22 @@ class EdgePixels(NamedTuple):
     normal: torch.Tensor  # (E,) gradient direction folded into [0, π), radians
 
 
-def edge_pixels(edges: Edges, from_row: int, row_offset: int = 0, frame_height=None) -> EdgePixels:
+def silent_normals(min_line_angle_deg: float, spread: int, theta_bins: int) -> float:
+    """How near the vertical (rad) a pixel's normal can be and still cast no vote that counts.
+
+    `hough_lines` leaves out the bins within min_line_angle_deg of π/2 (the horizontal lines). A pixel
+    whose normal lies within min_line_angle − (spread + 1.5) bins of π/2 votes only into those bins
+    (its central bin is the nearest, and it votes spread bins either side), and it supports no line
+    of the other bins in `refine_lines` (which reads pixels within spread + 0.5 bins of a line's
+    normal); the extra bin absorbs the rounding. Such pixels can be left out of both: in road
+    scenes about a third of the edge pixels of the lower half (lane-dash ends, shadows, the vehicle's
+    horizontal outlines)."""
+    return math.radians(min_line_angle_deg) - (spread + 1.5) * math.pi / theta_bins
+
+
+def edge_pixels(
+    edges: Edges, from_row: int, row_offset: int = 0, frame_height=None, silent: float | None = None
+) -> EdgePixels:
     """The edge pixels in rows ≥ from_row (nonzero() of those rows only), in frame-centre
     coordinates, with the normal of the line through each (its gradient direction).
 
@@ -33,7 +48,9 @@ def edge_pixels(edges: Edges, from_row: int, row_offset: int = 0, frame_height=N
         edges: Edges of the frame, or of its rows from row_offset on (`roi.region_of_interest`);
         from_row: first row of `edges` (a Python or symbolic int);
         row_offset, frame_height: the frame's row of the first row of `edges`, and the frame's height
-            (None: the height of `edges`), for the frame-centre coordinates.
+            (None: the height of `edges`), for the frame-centre coordinates;
+        silent: pixels whose normal is within this of π/2 (rad, `silent_normals`) are left out (None:
+            none): they would vote only into bins the Hough lines leave out.
     Returns:
         EdgePixels of E pixels (E data-dependent).
     """
@@ -47,11 +64,12 @@ def edge_pixels(edges: Edges, from_row: int, row_offset: int = 0, frame_height=N
     gy = edges.gy.reshape(-1).index_select(0, flat)
     normal = torch.atan2(gy, gx)
     normal = normal + math.pi * (normal < 0).to(normal.dtype)
-    return EdgePixels(
-        u.to(torch.float32) - (width - 1) * 0.5,
-        (v + row_offset).to(torch.float32) - (height - 1) * 0.5,
-        normal,
-    )
+    x = u.to(torch.float32) - (width - 1) * 0.5
+    y = (v + row_offset).to(torch.float32) - (height - 1) * 0.5
+    if silent is not None:  # a selection on the E pixels, not another pass over the frame
+        kept = torch.nonzero((normal - math.pi / 2).abs() > silent).reshape(-1)
+        x, y, normal = x.index_select(0, kept), y.index_select(0, kept), normal.index_select(0, kept)
+    return EdgePixels(x, y, normal)
 
 
 def hough_accumulator(
