@@ -8,11 +8,11 @@ from typing import NamedTuple
 
 import torch
 
-from .edges import Edges, canny_deriche, deriche_radius, frame_grey
+from .edges import canny_deriche, deriche_radius
 from .hough import edge_pixels, hough_accumulator, hough_lines, refine_lines, silent_normals
 from .koschmieder import band_profile, inflection, visibility_from_rows
 from .region import blocking_edges, growth_conditions, widest_band
-from .roi import region_of_interest
+from .roi import region_of_interest, split_edges
 from .vanishing import vanishing_point
 
 
@@ -112,18 +112,25 @@ def estimate_visibility(
     calibrated = cy - focal_px * torch.tan(pitch_deg * (math.pi / 180.0))
     reach = focal_px * math.tan(math.radians(h.vp_pitch_range_deg))
     seed_half_width = t(h.seed_half_width) * width
-    # Only the rows from roi.first_row down and the seed window's columns are computed (`roi`); rows
-    # are those of the crop below, offset back to the frame's in the outputs.
+    # Only the rows from roi.first_row down are computed, above H/2 only on the seed window's strip
+    # (`roi`); rows are those of the crop below, offset back to the frame's in the outputs.
     roi = region_of_interest(
         height, width, calibrated, reach, h.crop_margin, h.min_side(), cx, seed_half_width
     )
     top_row = roi.first_row
-    grey = frame_grey(frame[top_row:])
     rows = height - top_row
-    edges = canny_deriche(grey, h.deriche_alpha, t(h.canny_low), t(h.canny_high), h.hysteresis_rounds)
+    parts = split_edges(
+        frame,
+        roi,
+        height,
+        h.crop_margin,
+        lambda grey: canny_deriche(
+            grey, h.deriche_alpha, t(h.canny_low), t(h.canny_high), h.hysteresis_rounds
+        ),
+    )
     diagonal = (torch.zeros((), device=frame.device) + height * height + width * width).sqrt()
     silent = silent_normals(h.min_line_angle_deg, h.vote_spread, h.theta_bins)
-    pixels = edge_pixels(edges, height // 2 - top_row, top_row, height, silent)
+    pixels = edge_pixels(parts.lower, height // 2 - roi.lower_row, roi.lower_row, height, silent)
     votes = hough_accumulator(pixels, h.theta_bins, h.rho_bins, h.vote_spread, diagonal)
     lines = hough_lines(votes, height, width, h.lines, h.peak_window, t(h.min_votes), h.min_line_angle_deg)
     bin_width = math.pi / h.theta_bins
@@ -133,10 +140,10 @@ def estimate_visibility(
     v_h = found_vp * vp.v + (1.0 - found_vp) * calibrated
     v_h_crop = v_h - top_row  # the horizon in the crop's rows
 
-    first, last = roi.first_column, roi.first_column + roi.columns
+    first = roi.first_column
     conditions = growth_conditions(
-        grey[:, first:last],
-        blocking_edges(Edges(*(x[:, first:last] for x in edges)), t(h.step_tolerance)),
+        parts.seed_grey,
+        blocking_edges(parts.seed, t(h.step_tolerance)),
         cx - first,
         seed_half_width,
         h.seed_rows,
@@ -145,9 +152,9 @@ def estimate_visibility(
     )
     # The band of the grown region is the band of its conditions (see `widest_band`): no growing.
     band = widest_band(conditions, h.band_slack)
+    profile = band_profile(parts.seed_grey, band, h.band_width)
     offset = band.found.to(torch.int64) * first  # the frame's columns (0, 0 without a band)
     band = band._replace(left=band.left + offset, right=band.right + offset)
-    profile = band_profile(grey, band, h.band_width)
     has_band = band.found
     found = band.found * (band.top.to(torch.float32) < v_h_crop - h.above_horizon).to(torch.float32)
     band = band._replace(found=found)

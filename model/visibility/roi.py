@@ -12,15 +12,24 @@ Slice with a computed start in ONNX, the frame's sizes stay dynamic.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import torch
+
+from .edges import Edges, frame_grey
 
 
 class RegionOfInterest(NamedTuple):
     first_row: int  # the first row kept (a Python int in eager torch, a symbolic one in the export)
     first_column: int  # the seed window's first column
     columns: int  # the seed window's columns
+    # The rows above the Hough vote's (H/2) matter only on the seed window's columns: they are computed
+    # on the strip of those columns widened by the margin, rows first_row … H/2 + margin; the rest on
+    # the full width from lower_row = max(H/2 − margin, first_row) down (`split_edges`).
+    lower_row: int
+    strip_column: int  # the strip's first column
+    strip_columns: int
 
 
 def _index(value: torch.Tensor, low, high) -> int:
@@ -43,11 +52,13 @@ def region_of_interest(
     seed_u: torch.Tensor,
     seed_half_width: torch.Tensor,
 ) -> RegionOfInterest:
-    """The first row and the seed window's columns.
+    """The first row, the seed window's columns and the split of the rows (`RegionOfInterest`).
 
     first_row = ⌊min(calibrated − reach, H/2) − margin⌋, clamped to [0, H − min_rows]: `margin` rows
     must cover the Deriche kernels' radius, the thinning's neighbour, the hysteresis rounds (so that
-    the edges of the lower half are the full frame's) and the band's rise above the horizon.
+    the edges of the lower half are the full frame's) and the band's rise above the horizon; the same
+    margin of columns either side of the seed window, and of rows across H/2, keeps the edges of the
+    upper strip and of the lower part those of the whole crop.
 
     Args:
         height, width: the frame's sizes (symbolic ints under export).
@@ -64,4 +75,55 @@ def region_of_interest(
     half_width = seed_half_width.clamp_min(0.0)
     first_column = _index(torch.ceil(seed_u - half_width), 0, width - 1)
     last_column = _index(torch.floor(seed_u + half_width), first_column, width - 1)
-    return RegionOfInterest(first_row, first_column, last_column - first_column + 1)
+    zero = torch.zeros((), dtype=torch.int64, device=calibrated.device)
+    lower_row = _index(zero + (height // 2 - margin), first_row, height // 2)
+    strip_column = _index(zero + (first_column - margin), 0, first_column)
+    strip_last = _index(zero + (last_column + margin), last_column, width - 1)
+    return RegionOfInterest(
+        first_row,
+        first_column,
+        last_column - first_column + 1,
+        lower_row,
+        strip_column,
+        strip_last - strip_column + 1,
+    )
+
+
+class SplitEdges(NamedTuple):
+    lower_grey: torch.Tensor  # (H − lower_row, W) grey levels of the full-width part
+    lower: Edges  # its edges (the Hough vote reads its rows from H/2 down)
+    seed_grey: torch.Tensor  # (H − first_row, columns) the seed window's grey levels, the crop's rows
+    seed: Edges  # the seed window's edges, the crop's rows
+
+
+def split_edges(
+    frame: torch.Tensor, roi: RegionOfInterest, height, margin: int, edges_of: Callable[[torch.Tensor], Edges]
+) -> SplitEdges:
+    """Grey levels and edges where the graph reads them: the full width from roi.lower_row down (the
+    Hough vote's rows and their margin) and the seed window's columns of the crop's rows, the part
+    above H/2 from the strip of `RegionOfInterest`. Each part has `margin` rows or columns beyond
+    what is read from it (or the frame's border), so the values read are those of the whole crop.
+
+    Args:
+        frame: (H, W, 3) uint8 RGB; roi: from `region_of_interest`; height: H;
+        margin: its margin; edges_of: grey levels → Edges (`edges.canny_deriche` with the thresholds).
+    Returns:
+        SplitEdges.
+    """
+    half = height // 2
+    lower_grey = frame_grey(frame[roi.lower_row :])
+    lower = edges_of(lower_grey)
+    strip_first = roi.strip_column
+    strip_grey = frame_grey(
+        frame[roi.first_row : half + margin, strip_first : strip_first + roi.strip_columns]
+    )
+    strip = edges_of(strip_grey)
+    upper_rows, skipped = half - roi.first_row, half - roi.lower_row
+    inner = roi.first_column - strip_first
+    first, last = roi.first_column, roi.first_column + roi.columns
+
+    def seed(upper: torch.Tensor, below: torch.Tensor) -> torch.Tensor:
+        return torch.cat([upper[:upper_rows, inner : inner + roi.columns], below[skipped:, first:last]])
+
+    edges = Edges(*(seed(u, b) for u, b in zip(strip, lower, strict=True)))
+    return SplitEdges(lower_grey, lower, seed(strip_grey, lower_grey), edges)

@@ -10,9 +10,10 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from fogsight.export.bench.kit import bench_camera  # noqa: E402
 from fogsight.mobile_stub.synth import SynthDrive  # noqa: E402
 from fogsight.model import visibility as V  # noqa: E402
-from fogsight.model.visibility.roi import region_of_interest  # noqa: E402
+from fogsight.model.visibility.roi import region_of_interest, split_edges  # noqa: E402
 from fogsight.runtime.camera import DEFAULT_CAMERA  # noqa: E402
 
 
@@ -58,3 +59,33 @@ def test_the_crop_leaves_the_horizon_and_the_band_columns_of_the_full_frame(k):
         assert bool(cropped.fog) and bool(full.fog)
         assert int(cropped.band_top) == first_row
         assert abs(float(cropped.v_i) - float(full.v_i)) < 0.05
+
+
+@pytest.mark.parametrize(("width", "height", "k"), [(640, 480, 0.0), (640, 480, 0.03), (160, 120, 0.09)])
+def test_the_split_parts_hold_the_whole_crops_grey_levels_and_edges_where_they_are_read(width, height, k):
+    camera = bench_camera(width, height)
+    frame = torch.from_numpy(SynthDrive(camera, k, 1, vehicle_m=40.0).render(0)[0])
+    h = V.Hyper()
+    focal, cx, cy, _, pitch = camera_tensors(camera)
+    calibrated = cy - focal * torch.tan(pitch * (math.pi / 180.0))
+    reach = float(focal) * math.tan(math.radians(h.vp_pitch_range_deg))
+    roi = region_of_interest(
+        height, width, calibrated, reach, h.crop_margin, h.min_side(), cx, torch.tensor(0.1 * width)
+    )
+    assert roi.strip_columns < width and roi.lower_row == height // 2 - h.crop_margin
+
+    def edges_of(grey):
+        return V.canny_deriche(grey, h.deriche_alpha, torch.tensor(2.0), torch.tensor(5.0), 4)
+
+    parts = split_edges(frame, roi, height, h.crop_margin, edges_of)
+    grey = V.frame_grey(frame[roi.first_row :])
+    whole = edges_of(grey)
+    first, last = roi.first_column, roi.first_column + roi.columns
+    assert torch.equal(parts.seed_grey, grey[:, first:last])
+    skipped = roi.lower_row - roi.first_row
+    for name, split, full in zip(V.Edges._fields, parts.seed, whole, strict=True):
+        assert torch.equal(split, full[:, first:last]), name
+    # The Hough vote's rows, from H/2 down, on the full width.
+    below = height // 2 - roi.lower_row
+    for name, lower, full in zip(V.Edges._fields, parts.lower, whole, strict=True):
+        assert torch.equal(lower[below:], full[skipped + below :]), name
