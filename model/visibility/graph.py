@@ -127,6 +127,7 @@ def estimate_visibility(
         lambda grey: canny_deriche(
             grey, h.deriche_alpha, t(h.canny_low), t(h.canny_high), h.hysteresis_rounds
         ),
+        lambda edges: blocking_edges(edges, t(h.step_tolerance)),
     )
     diagonal = (torch.zeros((), device=frame.device) + height * height + width * width).sqrt()
     silent = silent_normals(h.min_line_angle_deg, h.vote_spread, h.theta_bins)
@@ -143,7 +144,7 @@ def estimate_visibility(
     first = roi.first_column
     conditions = growth_conditions(
         parts.seed_grey,
-        blocking_edges(parts.seed, t(h.step_tolerance)),
+        parts.seed_blocking,
         cx - first,
         seed_half_width,
         h.seed_rows,

@@ -93,20 +93,28 @@ class SplitEdges(NamedTuple):
     lower_grey: torch.Tensor  # (H − lower_row, W) grey levels of the full-width part
     lower: Edges  # its edges (the Hough vote reads its rows from H/2 down)
     seed_grey: torch.Tensor  # (H − first_row, columns) the seed window's grey levels, the crop's rows
-    seed: Edges  # the seed window's edges, the crop's rows
+    seed_blocking: torch.Tensor  # (H − first_row, columns) bool, the seed window's blocking edges
 
 
 def split_edges(
-    frame: torch.Tensor, roi: RegionOfInterest, height, margin: int, edges_of: Callable[[torch.Tensor], Edges]
+    frame: torch.Tensor,
+    roi: RegionOfInterest,
+    height,
+    margin: int,
+    edges_of: Callable[[torch.Tensor], Edges],
+    blocking_of: Callable[[Edges], torch.Tensor],
 ) -> SplitEdges:
     """Grey levels and edges where the graph reads them: the full width from roi.lower_row down (the
     Hough vote's rows and their margin) and the seed window's columns of the crop's rows, the part
     above H/2 from the strip of `RegionOfInterest`. Each part has `margin` rows or columns beyond
     what is read from it (or the frame's border), so the values read are those of the whole crop.
+    The seed window's blocking edges are made on each part and joined (one boolean plane joined, not
+    each plane of the edges).
 
     Args:
         frame: (H, W, 3) uint8 RGB; roi: from `region_of_interest`; height: H;
-        margin: its margin; edges_of: grey levels → Edges (`edges.canny_deriche` with the thresholds).
+        margin: its margin; edges_of: grey levels → Edges (`edges.canny_deriche` with the thresholds);
+        blocking_of: Edges → the pixels that block the region (`region.blocking_edges`, pixelwise).
     Returns:
         SplitEdges.
     """
@@ -122,8 +130,12 @@ def split_edges(
     inner = roi.first_column - strip_first
     first, last = roi.first_column, roi.first_column + roi.columns
 
-    def seed(upper: torch.Tensor, below: torch.Tensor) -> torch.Tensor:
-        return torch.cat([upper[:upper_rows, inner : inner + roi.columns], below[skipped:, first:last]])
+    def upper(x: torch.Tensor) -> torch.Tensor:
+        return x[:upper_rows, inner : inner + roi.columns]
 
-    edges = Edges(*(seed(u, b) for u, b in zip(strip, lower, strict=True)))
-    return SplitEdges(lower_grey, lower, seed(strip_grey, lower_grey), edges)
+    def below(x: torch.Tensor) -> torch.Tensor:
+        return x[skipped:, first:last]
+
+    lower_seed = Edges(*(None if x is None else below(x) for x in lower))
+    blocking = torch.cat([upper(blocking_of(strip)), blocking_of(lower_seed)])
+    return SplitEdges(lower_grey, lower, torch.cat([upper(strip_grey), below(lower_grey)]), blocking)

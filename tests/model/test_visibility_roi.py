@@ -77,14 +77,17 @@ def test_the_split_parts_hold_the_whole_crops_grey_levels_and_edges_where_they_a
     def edges_of(grey):
         return V.canny_deriche(grey, h.deriche_alpha, torch.tensor(2.0), torch.tensor(5.0), 4)
 
-    parts = split_edges(frame, roi, height, h.crop_margin, edges_of)
+    def blocking_of(edges):
+        return V.blocking_edges(edges, torch.tensor(h.step_tolerance))
+
+    parts = split_edges(frame, roi, height, h.crop_margin, edges_of, blocking_of)
     grey = V.frame_grey(frame[roi.first_row :])
     whole = edges_of(grey)
     first, last = roi.first_column, roi.first_column + roi.columns
     assert torch.equal(parts.seed_grey, grey[:, first:last])
+    assert torch.equal(parts.seed_blocking, blocking_of(whole)[:, first:last])
+    assert bool(parts.seed_blocking.any())
     skipped = roi.lower_row - roi.first_row
-    for name, split, full in zip(V.Edges._fields, parts.seed, whole, strict=True):
-        assert torch.equal(split, full[:, first:last]), name
     # The Hough vote's rows, from H/2 down, on the full width.
     below = height // 2 - roi.lower_row
     for name, lower, full in zip(V.Edges._fields, parts.lower, whole, strict=True):
