@@ -197,7 +197,10 @@ def hough_lines(
     # maxima of blocks of _BLOCK ρ bins, then the pool highest bins of those blocks. A bin among the
     # pool highest lies in a block whose maximum is among the pool highest: the result is the same.
     blocks = (rho_bins + _BLOCK - 1) // _BLOCK
-    padded = F.pad(votes, (0, blocks * _BLOCK - rho_bins), value=-1.0)  # (T, blocks·_BLOCK)
+    # (T, blocks·_BLOCK); no Pad when the ρ bins fill the blocks (an empty Pad still copies the grid)
+    padded = (
+        votes if blocks * _BLOCK == rho_bins else F.pad(votes, (0, blocks * _BLOCK - rho_bins), value=-1.0)
+    )
     block_max = F.max_pool2d(padded.reshape(1, 1, theta_bins, -1), (1, _BLOCK), (1, _BLOCK))
     _, block = torch.topk(block_max.reshape(-1), min(pool, theta_bins * blocks))
     inner = torch.arange(_BLOCK, device=votes.device).reshape(1, -1)

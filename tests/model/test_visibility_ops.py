@@ -221,8 +221,8 @@ def _max_pool_peaks(votes, lines, nms, min_votes, min_angle_deg):
     return sorted(zip(best[keep].tolist(), index[keep].tolist(), strict=True), key=lambda p: (-p[0], p[1]))
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2, 3])
-def test_hough_peaks_from_the_pool_are_the_max_pool_peaks(seed):
+@pytest.mark.parametrize(("seed", "rho_bins"), [(0, 512), (1, 512), (2, 512), (3, 512), (4, 509)])
+def test_hough_peaks_from_the_pool_are_the_max_pool_peaks(seed, rho_bins):
     rng = np.random.default_rng(seed)
     votes = torch.from_numpy(rng.poisson(2.0, (360, 512)).astype(np.float32))
     for _ in range(12):  # blobs of votes round a few lines, some of them close together
@@ -233,11 +233,12 @@ def test_hough_peaks_from_the_pool_are_the_max_pool_peaks(seed):
         votes[rows.reshape(-1, 1), np.arange(r0 - 6, r0 + 7)] += torch.from_numpy(
             np.round(patch).astype(np.float32)
         )
+    votes = votes[:, :rho_bins].contiguous()  # 509: the ρ bins do not fill the last block
     lines = V.hough_lines(votes, 480, 640, 8, 9, t(30.0), 15.0)
     got = sorted(
         (
             float(b),
-            round(float(th) * 360 / math.pi) * 512 + round((float(r) / 800.0 + 0.5) * 512 - 0.5),
+            round(float(th) * 360 / math.pi) * rho_bins + round((float(r) / 800.0 + 0.5) * rho_bins - 0.5),
         )
         for b, th, r, ok in zip(lines.votes, lines.theta, lines.rho, lines.valid, strict=True)
         if ok > 0
