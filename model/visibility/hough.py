@@ -56,10 +56,12 @@ def edge_pixels(
     """
     width = edges.edges.shape[1]
     height = edges.edges.shape[0] if frame_height is None else frame_height
-    where = torch.nonzero(edges.edges[from_row:] > 0.5)  # (E, 2): row − from_row, column
-    v = where[:, 0] + from_row
-    u = where[:, 1]
-    flat = v * width + u
+    # The edges are exactly 0.0 or 1.0: nonzero() of the float rows themselves, flattened (in
+    # onnxruntime a NonZero of floats is faster than a comparison and a NonZero of booleans, and one
+    # index per pixel is cheaper to write than two).
+    flat = torch.nonzero(edges.edges[from_row:].reshape(-1)).reshape(-1) + from_row * width
+    v = torch.div(flat, width, rounding_mode="floor")
+    u = flat - v * width
     gx = edges.gx.reshape(-1).index_select(0, flat)
     gy = edges.gy.reshape(-1).index_select(0, flat)
     normal = torch.atan2(gy, gx)
