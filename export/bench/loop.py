@@ -79,8 +79,8 @@ def bench_loop(
     """The app loop's fps and latency for each thread count, with and without dehazing (and FADE every
     25 frames); the median of ``repeats`` runs of ``frames`` frames each. With dehazing the whole
     frame's time is also given as a share of the numpy/OpenCV dehazing reference's alone (the last
-    row of `fogsight bench dehaze`, on its frame), timed after each run (a ratio that survives a
-    change of load)."""
+    row of `fogsight bench dehaze`, on its frame), timed just before and after each run: the median
+    over the runs of each run's share (a ratio that survives a change of load between runs)."""
     camera = bench_camera(*parse_size(size))
     images = drive_frames(camera, distinct)
     reference = reference_dehazing()
@@ -93,21 +93,27 @@ def bench_loop(
     )
     for count in _parse_threads(threads):
         for dehaze in (False, True):
-            runs, reference_ms = [], []
+            runs, reference_ms, shares_of_runs = [], [], []
             for _ in range(repeats):  # a fresh pipeline each time: the filters start empty
-                app = PhoneApp(_pipeline(camera, count, dehaze))
-                runs.append(app.run(FrameCycle(images, frames)))
-                if dehaze and reference is not None:
-                    params = app.pipeline.dehazer.params
-                    reference_ms.append(
-                        median_ms(lambda p=params: reference(reference_frame, p.W_d, p.omega, p.t0), 5, 1)
-                    )
+                pipeline = _pipeline(camera, count, dehaze)
+                timed = dehaze and reference is not None
+                if timed:  # the reference just before and just after the run: the same load
+
+                    def dehaze_alone(p=pipeline.dehazer.params):
+                        return reference(reference_frame, p.W_d, p.omega, p.t0)
+
+                    before = median_ms(dehaze_alone, 3, 1)
+                runs.append(PhoneApp(pipeline).run(FrameCycle(images, frames)))
+                if timed:
+                    after = median_ms(dehaze_alone, 3, 0)
+                    reference_ms.append(0.5 * (before + after))
+                    shares_of_runs.append(1e3 / runs[-1].fps / reference_ms[-1])
             middle = sorted(runs, key=lambda s: s.fps)[len(runs) // 2]
             fps = statistics.median(s.fps for s in runs)
             shares = {}
             if reference_ms:
                 shares["reference_dehaze_ms"] = statistics.median(reference_ms)
-                shares["frame_over_reference"] = 1e3 / fps / shares["reference_dehaze_ms"]
+                shares["frame_over_reference"] = statistics.median(shares_of_runs)
             report.row(
                 threads=count,
                 dehaze="yes" if dehaze else "no",
@@ -123,7 +129,8 @@ def bench_loop(
     if reference is None:
         report.note("the numpy/OpenCV reference was not timed (a test oracle, in a source checkout's tests/)")
     report.note(
-        "frame_over_reference: 1 / fps (the whole frame, FADE included) over the reference's median ms"
+        "frame_over_reference: 1 / fps (the whole frame, FADE included) over the reference's ms just "
+        "before and after the same run; the median over the runs"
     )
     return report.finish(json_path, float_format="{:.2f}")
 
