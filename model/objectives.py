@@ -9,9 +9,16 @@ one, the road turns near-black and the sky burns out. The guarded objective adds
 with Ȳ the mean BT.601 luma (a restoration much darker than the scene it shows: dehazing removes the
 airlight, so some darkening is expected, but not a black road) and Σ the share of pixels black or
 white in the restored frame and not in the input (Hautière's Σ, model/quality.py: detail clipped
-away). The constants were chosen by measurement over FRIDA's 72 pairs (README, "Reproducing Padmini
-& Shankar"). Both terms read the restored frames' 8-bit levels, the ones FADE reads, and cost a few
+away). Both terms read the restored frames' 8-bit levels, the ones FADE reads, and cost a few
 integer sums per frame: the compiled fitness keeps its speed.
+
+The guarded swarm searches a narrower box than the spec's (`GUARDED_UPPER`; model/tuning.py
+`search_box`): W_d ≤ 0.1, so A stays the bright region's (the veil's) — a darker A brightens the
+restoration and would buy back the brightness the floor asks for without removing less haze; and
+t0 ≤ 0.1, He's value, so t0 stays a floor against noise amplification instead of turning the recovery
+into a global stretch about A. In the full box the swarm chose W_d ≈ 0.5, ω 0.99, t0 0.5–0.7 on most
+FRIDA images: the floor met, FADE low, PSNR and SSIM below the hazy input's. The constants (the box,
+the floor 0.76) were chosen by measurement on FRIDA (README, "Reproducing Padmini & Shankar").
 """
 
 from __future__ import annotations
@@ -23,9 +30,11 @@ import numpy as np
 from . import fitness
 
 OBJECTIVES = ("fade", "guarded")
-DARK_RATIO = 0.85
+DARK_RATIO = 0.76
 DARK_WEIGHT = 30.0
 SATURATION_WEIGHT = 2.0
+# The guarded search's box, narrower than the spec's bounds (model/tuning.py `search_box`).
+GUARDED_UPPER = {"W_d": 0.1, "t0": 0.1}
 _LUMA = np.array([0.299, 0.587, 0.114])
 
 

@@ -31,13 +31,17 @@ def particle_swarm(
     c2: float = 2.0,
     seed: int = 0,
     on_iteration: Callable[[int, float], None] | None = None,
+    seeds: torch.Tensor | None = None,
 ) -> SwarmResult:
     """Minimise `fitness` inside the box [lower, upper].
 
     v ← w·v + c1·r1·(p_best − x) + c2·r2·(g_best − x);  x ← clip(x + v, lower, upper), with r1, r2
     uniform in [0, 1] per particle and dimension. A particle that hits a wall stops there: the
     velocity component that pushed it out is zeroed. The first iteration evaluates the initial
-    uniform positions (velocities zero), so `iterations` × `particles` fitness values in all.
+    positions (velocities zero), so `iterations` × `particles` fitness values in all: uniform draws,
+    except that the first particles start at `seeds` where given. Seeding the box's corners puts a
+    particle on each edge from the start: uniform draws almost never land on a bound, and a
+    minimum on one that the swarm's best does not lie near is otherwise missed.
 
     Args:
         fitness: (N, D) positions → (N,) values, evaluated in one call per iteration.
@@ -46,6 +50,8 @@ def particle_swarm(
         inertia, c1, c2: w, and the cognitive and social acceleration coefficients.
         seed: seeds the generator, so a run is reproducible.
         on_iteration: called with (iteration, best value) after each round (progress display).
+        seeds: (K, D) starting positions of the first K ≤ `particles` particles (clipped to the
+            bounds); the others start at uniform draws, the same draws as without seeds.
     """
     if particles < 1 or iterations < 1:
         raise ValueError(f"particles and iterations must be at least 1, got {particles}, {iterations}")
@@ -57,6 +63,11 @@ def particle_swarm(
         return torch.rand(particles, dims, generator=generator, dtype=torch.float64)
 
     position = lower + uniform() * (upper - lower)
+    if seeds is not None:
+        seeds = seeds.to(torch.float64).reshape(-1, dims)
+        if seeds.shape[0] > particles:
+            raise ValueError(f"{seeds.shape[0]} seeds for {particles} particles")
+        position[: seeds.shape[0]] = torch.minimum(torch.maximum(seeds, lower), upper)
     velocity = torch.zeros_like(position)
     values = _evaluate(fitness, position)
     personal, personal_values = position.clone(), values.clone()
@@ -87,6 +98,14 @@ def particle_swarm(
         if on_iteration:
             on_iteration(iteration, result.best_value)
     return result
+
+
+def box_corners(lower: torch.Tensor, upper: torch.Tensor) -> torch.Tensor:
+    """The 2^D corners of the box [lower, upper], (2^D, D) float64, the first dimension slowest."""
+    pairs = [
+        torch.stack([lo, hi]) for lo, hi in zip(lower.to(torch.float64), upper.to(torch.float64), strict=True)
+    ]
+    return torch.cartesian_prod(*pairs).reshape(-1, lower.numel())
 
 
 def _evaluate(fitness: Callable[[torch.Tensor], torch.Tensor], position: torch.Tensor) -> torch.Tensor:

@@ -21,13 +21,50 @@ from .dehaze import frame_to_image, image_to_frame
 from .fade import FadeDensity
 from .memory import retain_freed_memory
 from .modules import Dehaze
-from .objectives import OBJECTIVES, guard_penalty
+from .objectives import GUARDED_UPPER, OBJECTIVES, guard_penalty
 from .objectives import load as guard_load
-from .pso import particle_swarm
+from .pso import SwarmResult, box_corners, particle_swarm
 
 PARAM_NAMES = tuple(BOUNDS)  # W_d, omega, t0: the columns of a particle
 LOWER = torch.tensor([BOUNDS[name][0] for name in PARAM_NAMES], dtype=torch.float64)
 UPPER = torch.tensor([BOUNDS[name][1] for name in PARAM_NAMES], dtype=torch.float64)
+
+
+def search_box(objective: str = "fade") -> tuple[torch.Tensor, torch.Tensor]:
+    """The (lower, upper) bounds the swarm searches, (3,) float64 each: the spec's for `fade`, the
+    narrower box of `objectives.GUARDED_UPPER` for `guarded`."""
+    if objective not in OBJECTIVES:
+        raise FogsightError(f"objective must be one of {', '.join(OBJECTIVES)}, got {objective!r}")
+    if objective == "fade":
+        return LOWER, UPPER
+    cap = torch.tensor([GUARDED_UPPER.get(name, float("inf")) for name in PARAM_NAMES], dtype=torch.float64)
+    return LOWER, torch.minimum(UPPER, cap)
+
+
+def swarm_search(
+    fitness_of_rows, objective: str, particles: int, iterations: int, seed: int, on_iteration=None
+) -> SwarmResult:
+    """Padmini & Shankar's PSO (inertia 0.5, c1 = c2 = 2) over the objective's `search_box`. The first
+    particles start at the defaults (clipped to the box), then at the box's eight corners, the rest at
+    uniform draws: FADE's minima lie on the bounds (ω 0.99, t0 1e-4; on tiananmen1 W_d 0 too), where
+    uniform draws almost never land, and the 20×20 swarm missed the W_d = 0 edge there (README,
+    "Reproducing Padmini & Shankar")."""
+    lower, upper = search_box(objective)
+    defaults = torch.tensor([[getattr(DehazeParams(), name) for name in PARAM_NAMES]], dtype=torch.float64)
+    seeds = torch.cat([defaults, box_corners(lower, upper)])[:particles]
+    return particle_swarm(
+        fitness_of_rows,
+        lower,
+        upper,
+        particles=particles,
+        iterations=iterations,
+        inertia=0.5,
+        c1=2.0,
+        c2=2.0,
+        seed=seed,
+        on_iteration=on_iteration,
+        seeds=seeds,
+    )
 
 
 @dataclass
@@ -138,17 +175,13 @@ def tune(
     start = time.perf_counter()
     with torch.no_grad():
         input_fade = float(torch.stack([fade(image)[0] for image in images]).mean())
-    swarm = particle_swarm(
+    swarm = swarm_search(
         lambda rows: mean_fade_of_restored(images, rows, dehaze, fade, compiled, objective),
-        LOWER,
-        UPPER,
-        particles=particles,
-        iterations=iterations,
-        inertia=0.5,
-        c1=2.0,
-        c2=2.0,
-        seed=seed,
-        on_iteration=on_iteration,
+        objective,
+        particles,
+        iterations,
+        seed,
+        on_iteration,
     )
     best, best_value, refine = swarm.best, swarm.best_value, None
     if refine_steps > 0:

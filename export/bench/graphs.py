@@ -169,8 +169,7 @@ def bench_tune(
     from fogsight.model.fade import FadeDensity
     from fogsight.model.memory import retain_freed_memory
     from fogsight.model.modules import Dehaze
-    from fogsight.model.pso import particle_swarm
-    from fogsight.model.tuning import LOWER, UPPER, mean_fade_of_restored
+    from fogsight.model.tuning import mean_fade_of_restored, swarm_search
 
     retain_freed_memory()  # as `fogsight tune` does; the baseline runs under it too
     width, height = parse_size(size)
@@ -185,9 +184,9 @@ def bench_tune(
             values.append(float(pyfade.fade(frame)))
         return torch.tensor(values)
 
-    def search(fitness_of_rows, iterations: int):
+    def search(fitness_of_rows, iterations: int, searched: str = "fade"):
         start = time.perf_counter()
-        swarm = particle_swarm(fitness_of_rows, LOWER, UPPER, particles, iterations, seed=0)
+        swarm = swarm_search(fitness_of_rows, searched, particles, iterations, seed=0)
         return swarm, time.perf_counter() - start
 
     rows: list[tuple[str, float, str]] = []
@@ -198,7 +197,7 @@ def bench_tune(
 
             load += objectives.load()
         swarm, seconds = search(
-            lambda r: mean_fade_of_restored([image], r, dehaze, fade, True, objective), iters
+            lambda r: mean_fade_of_restored([image], r, dehaze, fade, True, objective), iters, objective
         )
         label = "compiled fitness (fogsight tune)" if objective == "fade" else "compiled, guarded objective"
         rows.append((label, seconds, f"best {objective} {swarm.best_value:.4f}"))

@@ -23,7 +23,7 @@ def _planes(frame: np.ndarray) -> np.ndarray:
 
 def test_a_faithful_restoration_costs_nothing_a_dark_or_clipped_one_does():
     hazy = _planes(hazy_scene(32, 40, seed=1))
-    darker = (hazy * 0.5).astype(np.uint8)  # mean luma halved: 0.3 below the 0.8 floor
+    darker = (hazy * 0.5).astype(np.uint8)  # mean luma halved: below the floor
     clipped = hazy.copy()
     clipped[:, :8] = 255  # a fifth of the rows burnt out
     penalty = guard_penalty(hazy, np.stack([hazy, darker, clipped]))
@@ -83,3 +83,26 @@ def test_compiled_and_numpy_guard_statistics_are_the_same_integers():
     assert sums.tolist() == restored.reshape(3, 3, -1).sum(axis=2).tolist()
     compiled_sums, compiled_newly = objectives.guard_stats(restored, saturated_input)
     assert np.array_equal(compiled_sums, sums) and np.array_equal(compiled_newly, newly)
+
+
+def test_guarded_search_stays_in_its_narrower_box_and_starts_at_the_seeds():
+    from fogsight.model.objectives import GUARDED_UPPER
+    from fogsight.model.tuning import LOWER, UPPER, search_box, swarm_search
+
+    lower, upper = search_box("guarded")
+    assert torch.equal(lower, LOWER) and torch.equal(search_box("fade")[1], UPPER)
+    assert upper.tolist() == pytest.approx([GUARDED_UPPER["W_d"], UPPER[1].item(), GUARDED_UPPER["t0"]])
+    seen = []
+
+    def record(rows):
+        seen.append(rows.clone())
+        return rows.sum(dim=1)
+
+    swarm_search(record, "guarded", particles=12, iterations=4, seed=0)
+    first, every = seen[0], torch.cat(seen)
+    assert first[0].tolist() == pytest.approx([0.1, 0.95, 0.1])  # the defaults, clipped to the box
+    corners = {(a, b, c) for a in (0.0, 0.1) for b in (0.0, 0.99) for c in (0.0001, 0.1)}
+    assert {tuple(round(v, 6) for v in row) for row in first[1:9].tolist()} == corners
+    assert (every >= lower).all() and (every <= upper).all()
+    with pytest.raises(Exception, match="objective must be one of"):
+        search_box("contrast")
