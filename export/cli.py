@@ -409,7 +409,8 @@ def _add_objective(p) -> None:
         "--objective",
         choices=("fade", "guarded"),
         default="fade",
-        help="fade: FADE alone (the paper's; default); guarded: FADE with penalties for a faithful view",
+        help="fade: FADE alone (the paper's; default); guarded: FADE with penalties for a faithful view, "
+        "searched in W_d ≤ 0.1, t0 ≤ 0.1",
     )
 
 
