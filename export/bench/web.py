@@ -25,6 +25,9 @@ from .kit import Report
 
 SETTINGS = ((1, False), (2, False), (1, True), (2, True))  # (threads, dehazing)
 SKIP = 3  # first records left out of the fps (the sessions' first runs allocate)
+# The fake camera's rate: a phone camera's 60 fps, so that the page's rate on the live camera is its
+# own and not the camera's (at the source's 25 fps the page could never show more than 25).
+CAMERA_FPS = 60.0
 
 
 def web_check(
@@ -98,7 +101,7 @@ def bench_web(source: str, camera: str | None, models: dict, json_path: str | No
         frames = [read_image(f) for f in files]
         report.settings.update(frames=len(files), size=f"{cam.width}x{cam.height}", source=source)
         site = web.build(tmp / "site", cam, models)
-        y4m = web.write_y4m(tmp / "camera.y4m", frames[:25], fps)
+        y4m = web.write_y4m(tmp / "camera.y4m", frames[:25], CAMERA_FPS)
         with web.Server(site) as server:
             with web.chromium() as browser:
                 for threads, dehaze in SETTINGS:
@@ -146,7 +149,8 @@ def bench_web(source: str, camera: str | None, models: dict, json_path: str | No
 
 
 def first_advisory_s(url: str, y4m: Path, frames: int = 25) -> list[tuple[float, float, float, dict]]:
-    """Seconds from opening the page (rear camera: Chromium's fake one playing `y4m` at its fps) to
+    """Seconds from opening the page (rear camera: Chromium's fake one playing `y4m` at its fps,
+    `CAMERA_FPS`) to
     its first record, the page's fps on that live camera (2 threads, no PNG decoding; the frames it
     cannot keep up with are dropped), and the worker's model loading (ms, and its steps): on the
     first open, then on a reload (the page and its models in the browser's cache)."""
