@@ -32,6 +32,8 @@ def display_speed_kmh(speed_ms: float) -> int:
 
 def advisory_text(record) -> str:
     """The advisory line of a record, for the screen and the terminal."""
+    if record.category == "unknown":  # nothing measured: neither fog nor "no fog"
+        return "no estimate | no speed advice"
     parts = ["no fog" if record.category == "none" else f"{record.category.replace('_', ' ')} fog"]
     if record.visibility_m is not None:
         parts.append(f"visibility {record.visibility_m:.0f} m")

@@ -91,6 +91,7 @@ def advise(
     reaction_s: float = REACTION_S,
     resolvable_m: float | None = None,
     g: float = G,
+    measured: bool = True,
 ) -> Advisory:
     """The fog class and maximum safe speed for ``visibility_m``.
 
@@ -99,8 +100,14 @@ def advise(
     record still says how far the camera resolves (``visibility_at_least_m = resolvable_m``); a
     detected fog whose visibility is at or beyond it is that lower bound, in the class of the bound
     (the densest the fog can be), without a speed limit. Fog class "none" has no speed limit.
+
+    ``measured=False`` says that nothing was measured (no road band, no inflection point, no frame
+    yet): class "unknown" ("no estimate"), without a bound or a speed — never "no fog", which would
+    claim a visibility the camera did not see.
     """
     f = friction_coefficient(friction)
+    if not measured:
+        return Advisory(FogCategory.UNKNOWN, None, None, None, None, None, f, reaction_s)
     if resolvable_m is not None:
         resolvable_m = check_positive("resolvable visibility", resolvable_m)
     if visibility_m is not None:

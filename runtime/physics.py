@@ -43,6 +43,9 @@ FRICTION = {"wet": 0.35, "dry": 0.7}  # tyre-road friction coefficient f on asph
 
 
 class FogCategory(StrEnum):
+    # Nothing measured (no road band, no inflection point, not daylight, not yet): not "no fog".
+    # `fog_category` never returns it; the advisory does when it has no evidence either way.
+    UNKNOWN = "unknown"
     NONE = "none"
     LOW = "low"
     MODERATE = "moderate"

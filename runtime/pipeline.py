@@ -55,7 +55,7 @@ class FrameRecord:
     status: str  # ok | no_estimate | bad_frame
     reason: str | None  # why, when the status is not ok
     fog: bool  # the tracked estimate sees fog (an inflection point below the horizon)
-    category: str  # fog class shown: none | low | moderate | dense | very_dense
+    category: str  # fog class shown: unknown (nothing measured) | none | low | moderate | dense | very_dense
     visibility_m: float | None  # shown visibility distance; None when not resolvable or clear
     visibility_at_least_m: float | None  # the lower bound when the visibility is beyond what is resolved
     speed_ms: float | None  # maximum safe speed shown; None without a fog speed limit
@@ -144,8 +144,8 @@ class FogPipeline:
             friction=friction,
             min_valid=max(1, round(0.12 * fps)) if min_valid is None else min_valid,
         )
-        # Before the first usable frame nothing is known: no class, no limit (the records say why).
-        self._shown: Advisory = advise(None, friction=friction)
+        # Before the first usable frame nothing is known: class "unknown", no limit (the records say why).
+        self._shown: Advisory = advise(None, friction=friction, measured=False)
         self.hold = AdvisoryHold(hold_s, confirm_s=confirm_s, initial=self._shown)
         self.dehazer = Dehazer(dehaze_model, threads, params) if dehaze_model is not None else None
         self.fog_density = FogDensity(fade_model, threads) if fade_model is not None else None

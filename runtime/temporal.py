@@ -174,5 +174,7 @@ class AdvisoryHold:
         return self._shown[2]
 
 
-# Fog classes from clear to densest (FogCategory values), for ranking advisories.
-_DENSITY = ("none", "low", "moderate", "dense", "very_dense")
+# Fog classes from clear to densest (FogCategory values), for ranking advisories. "unknown" (nothing
+# measured) ranks above "no fog": showing "no fog" after it is a step that needs confirmation, and a
+# shown "no fog" gives way to "unknown" only after hold_s of frames without evidence.
+_DENSITY = ("unknown", "none", "low", "moderate", "dense", "very_dense")

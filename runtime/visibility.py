@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -39,6 +40,9 @@ from .temporal import HorizonFilter, InflectionFilter
 # The consensus a vanishing point needs when the estimator states none (a test's stand-in); a model's
 # own value is the hyper-parameter in its metadata.
 DEFAULT_MIN_VP_LINES = 3.0
+# Rows the band must rise above the horizon for a fog estimate (the graph's hyper-parameter, in its
+# metadata); a band that stops below the horizon is the frame's evidence of no fog.
+DEFAULT_ABOVE_HORIZON = 5.0
 
 
 @dataclass(frozen=True)
@@ -85,6 +89,7 @@ class VisibilityEstimator:
         self.camera = camera
         self.min_side = self.metadata.min_side
         self.min_vp_lines = float(self.metadata["hyper"]["min_vp_lines"])
+        self.above_horizon = float(self.metadata["hyper"].get("above_horizon", DEFAULT_ABOVE_HORIZON))
         self._camera_feed = self.metadata.feed("camera", camera)
         self._outputs = list(self.metadata.outputs)
 
@@ -145,6 +150,16 @@ def frame_visibility(
     )
 
 
+def says_no_fog(estimate: FrameVisibility, height: int, above_horizon: float = DEFAULT_ABOVE_HORIZON) -> bool:
+    """Whether the frame itself is evidence of no fog: its inflection point is not below the horizon,
+    or it has a road band that stops below the horizon (Hautière's criterion: in fog the road region
+    merges into the sky). A frame without a band, or whose band enters the sky without an inflection
+    point, measured nothing either way."""
+    if estimate.valid:
+        return not estimate.fog
+    return estimate.band_top < height - 1 and estimate.band_top >= estimate.v_h - above_horizon
+
+
 def _profile(values: np.ndarray | None) -> np.ndarray | None:
     """The graph's profile output (-1 where there is none) with NaN where there is none."""
     if values is None:
@@ -176,6 +191,7 @@ class TrackedVisibility:
     visibility_m: float | None
     resolvable_m: float
     advisory: Advisory
+    measured: bool = True  # an estimate, or frames that say "no fog"; False: class "unknown"
 
     @property
     def visibility_at_least_m(self) -> float | None:
@@ -195,7 +211,9 @@ class VisibilityTracker:
         max_hold: frames an inflection estimate holds without a new valid one.
         min_consensus: least vanishing-point score that sets the horizon.
         friction: "wet", "dry" or a coefficient, for the safe speed.
-        min_valid: frames of the inflection window that must give a value before it is reported.
+        min_valid: frames of the inflection window that must give a value before it is reported;
+            without a reported inflection row, frames of that window that must say "no fog"
+            (`says_no_fog`) before "no fog" is shown, else the class is "unknown" (nothing measured).
     """
 
     def __init__(
@@ -217,6 +235,9 @@ class VisibilityTracker:
             min_consensus = float(getattr(estimator, "min_vp_lines", DEFAULT_MIN_VP_LINES))
         self.horizon = HorizonFilter(camera.horizon_row(), horizon_window, min_consensus)
         self.separation = InflectionFilter(inflection_window, max_hold, min_valid)
+        self.above_horizon = float(getattr(estimator, "above_horizon", DEFAULT_ABOVE_HORIZON))
+        self.min_valid = min_valid
+        self._no_fog: deque[bool] = deque(maxlen=inflection_window)
         self.frames = 0
 
     def update(self, frame: np.ndarray) -> TrackedVisibility:
@@ -236,13 +257,15 @@ class VisibilityTracker:
             reference = estimate.v_h if estimate.vp_found else horizon.row
             separation = estimate.v_i - reference
         filtered = self.separation.update(separation)
+        self._no_fog.append(says_no_fog(estimate, self.camera.height, self.above_horizon))
+        measured = filtered.row is not None or sum(self._no_fog) >= self.min_valid
         v_h = horizon.row
         v_i = None if filtered.row is None else v_h + filtered.row
         k = visibility = None
         if v_i is not None and v_i > v_h:
             k, visibility = self.camera.visibility_from_inflection(v_i, v_h)
         resolvable = resolvable_visibility_m(self.camera, v_h)
-        advisory = advise(visibility, friction=self.friction, resolvable_m=resolvable)
+        advisory = advise(visibility, friction=self.friction, resolvable_m=resolvable, measured=measured)
         return TrackedVisibility(
             frame=estimate,
             horizon_row=v_h,
@@ -257,4 +280,5 @@ class VisibilityTracker:
             visibility_m=visibility,
             resolvable_m=resolvable,
             advisory=advisory,
+            measured=measured,
         )

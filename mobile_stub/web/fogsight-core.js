@@ -21,7 +21,8 @@ const FOG_CLASS_BOUNDS = [
   [50.0, "dense"],
   [0.0, "very_dense"],
 ];
-const DENSITY = ["none", "low", "moderate", "dense", "very_dense"];
+// "unknown" (nothing measured) ranks above "no fog" (runtime/temporal.py _DENSITY).
+const DENSITY = ["unknown", "none", "low", "moderate", "dense", "very_dense"];
 
 export const horizonRow = (cy, focalPx, pitchRad) => cy - focalPx * Math.tan(pitchRad);
 export const lam = (focalPx, mountHeightM, pitchRad) => (focalPx * mountHeightM) / Math.cos(pitchRad);
@@ -104,9 +105,11 @@ function advisory(category, visibilityM, speedMs, brakingM, brakingS, atLeastM, 
   };
 }
 
-/** advise(): the fog class and maximum safe speed for a visibility (null: not measurable). */
-export function advise(visibilityM, { friction = "wet", reactionS = REACTION_S, resolvableM = null, g = G } = {}) {
+/** advise(): the fog class and maximum safe speed for a visibility (null: not measurable);
+ * measured false: nothing was measured, class "unknown" without a bound or a speed. */
+export function advise(visibilityM, { friction = "wet", reactionS = REACTION_S, resolvableM = null, g = G, measured = true } = {}) {
   const f = frictionCoefficient(friction);
+  if (!measured) return advisory("unknown", null, null, null, null, null, f);
   if (visibilityM !== null) fogCategory(visibilityM);
   const beyond = visibilityM === null || visibilityM === Infinity;
   // No fog detected: "no fog", and how far the camera sees.
@@ -256,6 +259,14 @@ export class AdvisoryHold {
 // -- runtime/visibility.py ------------------------------------------------------------------------
 
 export const DEFAULT_MIN_VP_LINES = 3.0;
+export const DEFAULT_ABOVE_HORIZON = 5.0;
+
+/** says_no_fog(): the frame's own evidence of no fog (an inflection point not below the horizon, or a
+ * road band that stops below the horizon). */
+export function saysNoFog(estimate, height, aboveHorizon = DEFAULT_ABOVE_HORIZON) {
+  if (estimate.valid) return !estimate.fog;
+  return estimate.band_top < height - 1 && estimate.band_top >= estimate.v_h - aboveHorizon;
+}
 const scalar = (value) => Number(ArrayBuffer.isView(value) || Array.isArray(value) ? value[0] : value);
 const pair = (value) => [Number(value[0]), Number(value[1])];
 
@@ -282,9 +293,13 @@ export function frameVisibility(out, minVpLines = DEFAULT_MIN_VP_LINES) {
 
 /** VisibilityTracker.integrate(): filtered horizon and inflection row, then the advisory. */
 export class VisibilityTracker {
-  constructor(camera, { horizonWindow = 75, inflectionWindow = 15, maxHold = 125, minConsensus = DEFAULT_MIN_VP_LINES, friction = "wet", minValid = 1 } = {}) {
+  constructor(camera, { horizonWindow = 75, inflectionWindow = 15, maxHold = 125, minConsensus = DEFAULT_MIN_VP_LINES, friction = "wet", minValid = 1, aboveHorizon = DEFAULT_ABOVE_HORIZON } = {}) {
     this.camera = camera;
     this.friction = friction;
+    this.aboveHorizon = aboveHorizon;
+    this.minValid = minValid;
+    this.inflectionWindow = inflectionWindow;
+    this.noFog = []; // whether each of the last inflectionWindow frames said "no fog"
     this.horizon = new HorizonFilter(horizonRow(camera.cy, camera.focal_px, pitchRad(camera)), horizonWindow, minConsensus);
     this.separation = new InflectionFilter(inflectionWindow, maxHold, minValid);
     this.frames = 0;
@@ -299,6 +314,9 @@ export class VisibilityTracker {
     let separation = null;
     if (estimate.v_i !== null) separation = estimate.v_i - (estimate.vp_found ? estimate.v_h : horizon.row);
     const filtered = this.separation.update(separation);
+    this.noFog.push(saysNoFog(estimate, this.camera.height, this.aboveHorizon));
+    if (this.noFog.length > this.inflectionWindow) this.noFog.shift();
+    const measured = filtered.row !== null || this.noFog.filter(Boolean).length >= this.minValid;
     const vH = horizon.row;
     const vI = filtered.row === null ? null : vH + filtered.row;
     let k = null;
@@ -317,7 +335,8 @@ export class VisibilityTracker {
       k_per_m: k,
       visibility_m: visibility,
       resolvable_m: resolvable,
-      advisory: advise(visibility, { friction: this.friction, resolvableM: resolvable }),
+      advisory: advise(visibility, { friction: this.friction, resolvableM: resolvable, measured }),
+      measured,
     };
   }
 }
@@ -426,7 +445,7 @@ const RECORD_KEYS = [
 
 /** The frame loop's state of FogPipeline: tracker, advisory hold, and the record of each frame. */
 export class FogLogic {
-  constructor(camera, { fps = 25.0, holdS = 3.0, confirmS = 0.5, minValid = null, friction = "wet", minVpLines = DEFAULT_MIN_VP_LINES } = {}) {
+  constructor(camera, { fps = 25.0, holdS = 3.0, confirmS = 0.5, minValid = null, friction = "wet", minVpLines = DEFAULT_MIN_VP_LINES, aboveHorizon = DEFAULT_ABOVE_HORIZON } = {}) {
     this.camera = camera;
     this.minVpLines = minVpLines;
     this.tracker = new VisibilityTracker(camera, {
@@ -436,9 +455,10 @@ export class FogLogic {
       minConsensus: minVpLines,
       friction,
       minValid: minValid === null ? Math.max(1, roundHalfEven(0.12 * fps)) : minValid,
+      aboveHorizon,
     });
-    // Before the first usable frame nothing is known: no class, no limit (the records say why).
-    this.shown = advise(null, { friction });
+    // Before the first usable frame nothing is known: class "unknown", no limit (the records say why).
+    this.shown = advise(null, { friction, measured: false });
     this.hold = new AdvisoryHold(holdS, { confirmS, initial: this.shown });
     this.last = null;
   }
@@ -502,6 +522,7 @@ export const displaySpeedKmh = (speedMs) => Math.floor((speedMs * 3.6) / 5) * 5;
 
 /** The advisory line of a record (mobile_stub/overlay.py advisory_text). */
 export function advisoryText(record) {
+  if (record.category === "unknown") return "no estimate | no speed advice"; // neither fog nor "no fog"
   let parts = [record.category === "none" ? "no fog" : `${record.category.replace("_", " ")} fog`];
   if (record.visibility_m !== null) parts.push(`visibility ${pyFixed(record.visibility_m, 0)} m`);
   else if (record.visibility_at_least_m !== null && record.category === "none") {

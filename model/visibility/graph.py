@@ -38,10 +38,12 @@ class Hyper(NamedTuple):
     seed_rows: int = 4  # bottom rows averaged into the seed's grey level
     seed_tolerance: float = 200.0  # grey levels from the seed
     step_tolerance: float = 12.0  # grey levels from the pixel below; also the steepest fog edge let through
+    block_slope: float = 10.0  # grey levels per pixel: weaker edges (road texture, noise) do not block
     band_slack: int = 2  # rows a band column may stop short of the region's top
     band_width: int = 32  # most central band columns of the per-row median
     above_horizon: float = 5.0  # rows the band must rise above the horizon (the region enters the sky)
     min_contrast: float = 8.0  # least fitted A∞ − R of an inflection point, grey levels
+    max_residual: float = 0.05  # most rms residual of a kept fit, as a share of its A∞ − R
     profile_sigma: float = 1.5  # rows
     candidates: int = 8  # derivative maxima fitted
     min_slope: float = 0.05  # grey levels per row, least slope of a candidate
@@ -135,7 +137,9 @@ def estimate_visibility(
     first, last = roi.first_column, roi.first_column + roi.columns
     conditions = growth_conditions(
         grey[:, first:last],
-        blocking_edges(Edges(*(x[:, first:last] for x in edges)), t(h.step_tolerance)),
+        blocking_edges(
+            Edges(*(x[:, first:last] for x in edges)), t(h.step_tolerance), t(h.block_slope)
+        ),
         cx - first,
         seed_half_width,
         h.seed_rows,
@@ -151,7 +155,14 @@ def estimate_visibility(
     found = band.found * (band.top.to(torch.float32) < v_h_crop - h.above_horizon).to(torch.float32)
     band = band._replace(found=found)
     knee = inflection(
-        profile, band, v_h_crop, h.candidates, h.profile_sigma, t(h.min_slope), t(h.min_contrast)
+        profile,
+        band,
+        v_h_crop,
+        h.candidates,
+        h.profile_sigma,
+        t(h.min_slope),
+        t(h.min_contrast),
+        max_residual=t(h.max_residual),
     )
     # The drawn curve: the band's rows of any band (also one that stays below the horizon), −1 elsewhere
     # (and on the rows above the crop).

@@ -176,13 +176,15 @@ def inflection(
     min_contrast: torch.Tensor,
     refine_span: float = 2.0,
     refine_steps: int = 21,
+    max_residual: torch.Tensor | None = None,
 ) -> Inflection:
     """Step 7: the inflection row v_i of the band's profile.
 
     The local maxima of the monotone profile's derivative −dI/dv (central differences) between the
     band's top and bottom are the candidates; the `candidates` steepest are each fitted with (K) over
     the band's rows; of the candidates below the horizon whose fit is physical (fog brighter than the
-    road, A∞ − R ≥ min_contrast) the one of least squared error is kept, and v_i is the row of least
+    road, A∞ − R ≥ min_contrast, and with max_residual an rms residual of at most that share of
+    A∞ − R) the one of least squared error is kept, and v_i is the row of least
     fit error within ±refine_span rows of it (a grid of refine_steps rows, then a parabola's vertex).
 
     Args:
@@ -192,6 +194,9 @@ def inflection(
         min_slope: () least −dI/dv of a candidate, grey levels per row.
         min_contrast: () least A∞ − R of a kept fit, grey levels.
         refine_span, refine_steps: the sub-pixel search, rows and grid points (odd, ≥ 3).
+        max_residual: () most rms residual of a kept fit over its A∞ − R (None: no limit). A road
+            that meets a clear sky at the horizon is a step, not Koschmieder's curve: on the
+            randomised suite its fits leave 4–11 % of the contrast, fog's 1–5 % (README).
     Returns:
         Inflection (its `curve` is the monotone profile the candidates come from).
     """
@@ -218,7 +223,11 @@ def inflection(
     best_slope, index = torch.topk(score, candidates)
     fit = fit_rows(profile, (rows >= top).to(dtype), rows, v_h)
     error, road, airlight = koschmieder_fit(fit, index.to(dtype))
-    usable = ((best_slope > 0) & (airlight - road >= min_contrast)).to(dtype)
+    contrast = airlight - road
+    usable = (best_slope > 0) & (contrast >= min_contrast)
+    if max_residual is not None:  # error is a mean square: compare squares (contrast > 0 here)
+        usable = usable & (error <= max_residual * max_residual * contrast * contrast)
+    usable = usable.to(dtype)
     pick = torch.argmin(error + BIG * (1.0 - usable))
     found = usable.max()
     row = index.index_select(0, pick.reshape(1)).to(dtype)  # (1,)

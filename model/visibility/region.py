@@ -21,8 +21,11 @@ class Band(NamedTuple):
     found: torch.Tensor  # () 1.0 when a band exists
 
 
-def blocking_edges(edges: Edges, fog_slope: torch.Tensor) -> torch.Tensor:
-    """The edge pixels that stop the region growing: all but the gentle brightening of the fog itself.
+def blocking_edges(
+    edges: Edges, fog_slope: torch.Tensor, block_slope: torch.Tensor | None = None
+) -> torch.Tensor:
+    """The edge pixels that stop the region growing: all but the gentle brightening of the fog itself
+    and, with ``block_slope``, the weak edges of the road's own texture.
 
     In light fog the road's luminance rises towards the horizon by up to about 0.54·(A∞ − R)/(v_i − v_h)
     grey levels per row (the slope at the inflection point), more than Canny's high threshold once
@@ -32,9 +35,16 @@ def blocking_edges(edges: Edges, fog_slope: torch.Tensor) -> torch.Tensor:
     brighter above (gy < 0) and less steep than `fog_slope` is therefore let through; lane markings,
     object outlines, the vehicle's shadow (darker above) and any steeper step still block.
 
+    An edge less steep than ``block_slope`` does not block either: asphalt grain, sensor noise and
+    JPEG blocks on a textured road give Canny edges of a few grey levels per pixel everywhere, and a
+    band column must climb hundreds of rows without meeting one (measured on the randomised suite,
+    README "Visibility on roads it was not tuned on": the band stopped 4–9 m ahead of the camera on a
+    third of the fog frames). Markings, vehicles and the clear horizon are far steeper.
+
     Args:
         edges: Edges of the frame (its `vertical` sector is reused when present);
-        fog_slope: () grey levels per pixel.
+        fog_slope: () grey levels per pixel; block_slope: () grey levels per pixel, or None (every
+            edge blocks).
     Returns:
         (H, W) bool, True where an edge pixel blocks.
     """
@@ -42,7 +52,10 @@ def blocking_edges(edges: Edges, fog_slope: torch.Tensor) -> torch.Tensor:
     if vertical is None:  # Edges built without the thinning (tests): the same sector test
         vertical = edges.gy * edges.gy >= 5.82842712 * (edges.gx * edges.gx)
     fog_like = vertical & (edges.gy < 0) & (edges.squared_magnitude < fog_slope * fog_slope)
-    return (edges.edges > 0.5) & ~fog_like
+    blocking = (edges.edges > 0.5) & ~fog_like
+    if block_slope is not None:
+        blocking = blocking & (edges.squared_magnitude >= block_slope * block_slope)
+    return blocking
 
 
 def growth_conditions(

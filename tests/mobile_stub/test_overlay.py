@@ -86,7 +86,9 @@ def test_advisory_texts():
     assert advisory_text(record_of(bound)) == "visibility > 510 m (at most low fog) | no fog speed limit"
     clear = advise(None, resolvable_m=510.0)  # no fog detected
     assert advisory_text(record_of(clear)) == "no fog | visibility > 510 m | no fog speed limit"
-    for advisory in (dense, advise(None), bound):
+    unknown = advise(None, resolvable_m=510.0, measured=False)  # nothing measured
+    assert advisory_text(record_of(unknown)) == "no estimate | no speed advice"
+    for advisory in (dense, advise(None), bound, unknown):
         assert advisory_text(record_of(advisory)).isascii()  # the video font has no other glyphs
 
 

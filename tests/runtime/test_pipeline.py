@@ -103,7 +103,7 @@ def test_a_bad_first_frame_has_no_estimate_yet(visibility_model):
     record = pipeline(visibility_model).process(0, 0.0, None, "not a readable image").record
     assert record.status == "bad_frame" and record.reason == "not a readable image"
     assert record.fog is False
-    assert record.category == advise(None).category.value == "none"
+    assert record.category == advise(None, measured=False).category.value == "unknown"
     for key in ("visibility_m", "speed_ms", "speed_kmh", "horizon_row", "inflection_row", "k", "consensus"):
         assert getattr(record, key) is None, key
 
@@ -265,7 +265,7 @@ def test_fog_onset_is_shown_only_after_half_a_second_of_consistent_frames(visibi
     # The tracked estimate exists from the 3rd frame (t = 0.08 s); the hold confirms it over 0.5 s.
     first = next(i for i, r in enumerate(records) if r.fog)
     assert first == 2
-    assert shown[: first + 13] == ["none"] * (first + 13)  # 0.5 s = 12.5 frame intervals
+    assert shown[: first + 13] == ["unknown"] * (first + 13)  # 0.5 s = 12.5 frame intervals
     assert set(shown[first + 13 :]) <= {"dense", "very_dense"} and shown[-1] in ("dense", "very_dense")
 
 

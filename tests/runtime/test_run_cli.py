@@ -109,7 +109,7 @@ def test_every_frame_read_gets_one_record_bad_ones_with_their_reason(
             assert record["status"] != "no_estimate" or record["reason"]
             assert record["note"] == text or record["note"].startswith(text), (name, record)
         assert record["t"] == pytest.approx(record["frame"] / 25)
-    assert records[0]["category"] == "none"  # one frame never sets the advisory
+    assert records[0]["category"] == "unknown"  # one frame never sets the advisory
     assert any(r["fog"] for r in records)  # the tracked estimate sees the fog
     assert records[-1]["status"] == "ok"  # the loop went on
     bad = sum(status == "bad_frame" for status, _ in expected.values())

@@ -219,3 +219,11 @@ def test_confirmation_counts_time_so_dropped_frames_do_not_stretch_it():
 
 def test_without_an_initial_advisory_the_first_frame_is_shown():
     assert AdvisoryHold(confirm_s=0.5).update(0.0, DENSE) is DENSE
+
+
+def test_no_fog_after_unknown_needs_confirmation_and_unknown_after_no_fog_the_hold():
+    unknown = advise(None, measured=False)
+    hold = AdvisoryHold(hold_s=1.0, confirm_s=0.5, initial=unknown)
+    shown = [hold.update(i * STEP, a).category.value for i, a in enumerate([CLEAR] * 4 + [unknown] * 6)]
+    # "no fog" once 0.5 s of frames said so; back to "unknown" once 1 s of frames measured nothing.
+    assert shown == ["unknown"] * 2 + ["none"] * 6 + ["unknown"] * 2

@@ -3,6 +3,7 @@ d_vis from the filtered rows and the advisory."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -153,3 +154,25 @@ def test_tracker_rejects_empty_windows():
         tracker(horizon_window=0)
     with pytest.raises(ValueError):
         tracker(inflection_window=0)
+
+
+def test_nothing_measured_is_unknown_not_no_fog():
+    """Frames without a road band (or whose band enters the sky without an inflection point) measured
+    nothing: class "unknown" with no bound; "no fog" needs min_valid frames of the window that say so
+    (an inflection point above the horizon, or a band that stops below it)."""
+    t = tracker(inflection_window=5, min_valid=2)
+    nothing = dataclasses.replace(estimate(None), band_top=CAMERA.height - 1)  # no band
+    into_sky = dataclasses.replace(estimate(None), band_top=int(V_H) - 20)  # a band, no inflection point
+    stops_below = estimate(None)  # a band that stops below the horizon (row 400)
+    for e in (nothing, into_sky, nothing, into_sky, stops_below):
+        state = t.integrate(e)
+        assert state.advisory.category is FogCategory.UNKNOWN and not state.measured
+        assert state.advisory.visibility_at_least_m is None and state.advisory.speed_ms is None
+    state = t.integrate(stops_below)  # the second in the window
+    assert state.measured and state.advisory.category is FogCategory.NONE
+    assert state.visibility_at_least_m == pytest.approx(state.resolvable_m)
+    above = t.integrate(estimate(V_H - 2.0))  # an inflection point above the horizon: no fog, measured
+    assert above.measured and above.advisory.category is FogCategory.NONE
+    for _ in range(5):  # the window forgets the evidence
+        state = t.integrate(nothing)
+    assert state.advisory.category is FogCategory.UNKNOWN  # nothing in the window says "no fog" now
