@@ -180,7 +180,7 @@ VISIBILITY = GraphSpec(
             " point; -1 above the band's top and on every row without a band (never NaN)",
         ),
     ),
-    runtime_hyper=("min_vp_lines", "above_horizon"),
+    runtime_hyper=("min_vp_lines",),
 )
 
 GRAPHS: dict[str, GraphSpec] = {spec.graph: spec for spec in (DEHAZE, FADE, VISIBILITY)}

@@ -259,13 +259,12 @@ export class AdvisoryHold {
 // -- runtime/visibility.py ------------------------------------------------------------------------
 
 export const DEFAULT_MIN_VP_LINES = 3.0;
-export const DEFAULT_ABOVE_HORIZON = 5.0;
 
 /** says_no_fog(): the frame's own evidence of no fog (an inflection point not below the horizon, or a
- * road band that stops below the horizon). */
-export function saysNoFog(estimate, height, aboveHorizon = DEFAULT_ABOVE_HORIZON) {
+ * road band without one); a frame without a band measured nothing. */
+export function saysNoFog(estimate, height) {
   if (estimate.valid) return !estimate.fog;
-  return estimate.band_top < height - 1 && estimate.band_top >= estimate.v_h - aboveHorizon;
+  return estimate.band_top < height - 1;
 }
 const scalar = (value) => Number(ArrayBuffer.isView(value) || Array.isArray(value) ? value[0] : value);
 const pair = (value) => [Number(value[0]), Number(value[1])];
@@ -293,10 +292,9 @@ export function frameVisibility(out, minVpLines = DEFAULT_MIN_VP_LINES) {
 
 /** VisibilityTracker.integrate(): filtered horizon and inflection row, then the advisory. */
 export class VisibilityTracker {
-  constructor(camera, { horizonWindow = 75, inflectionWindow = 15, maxHold = 125, minConsensus = DEFAULT_MIN_VP_LINES, friction = "wet", minValid = 1, aboveHorizon = DEFAULT_ABOVE_HORIZON } = {}) {
+  constructor(camera, { horizonWindow = 75, inflectionWindow = 15, maxHold = 125, minConsensus = DEFAULT_MIN_VP_LINES, friction = "wet", minValid = 1 } = {}) {
     this.camera = camera;
     this.friction = friction;
-    this.aboveHorizon = aboveHorizon;
     this.minValid = minValid;
     this.inflectionWindow = inflectionWindow;
     this.noFog = []; // whether each of the last inflectionWindow frames said "no fog"
@@ -314,7 +312,7 @@ export class VisibilityTracker {
     let separation = null;
     if (estimate.v_i !== null) separation = estimate.v_i - (estimate.vp_found ? estimate.v_h : horizon.row);
     const filtered = this.separation.update(separation);
-    this.noFog.push(saysNoFog(estimate, this.camera.height, this.aboveHorizon));
+    this.noFog.push(saysNoFog(estimate, this.camera.height));
     if (this.noFog.length > this.inflectionWindow) this.noFog.shift();
     const measured = filtered.row !== null || this.noFog.filter(Boolean).length >= this.minValid;
     const vH = horizon.row;
@@ -445,7 +443,7 @@ const RECORD_KEYS = [
 
 /** The frame loop's state of FogPipeline: tracker, advisory hold, and the record of each frame. */
 export class FogLogic {
-  constructor(camera, { fps = 25.0, holdS = 3.0, confirmS = 0.5, minValid = null, friction = "wet", minVpLines = DEFAULT_MIN_VP_LINES, aboveHorizon = DEFAULT_ABOVE_HORIZON } = {}) {
+  constructor(camera, { fps = 25.0, holdS = 3.0, confirmS = 0.5, minValid = null, friction = "wet", minVpLines = DEFAULT_MIN_VP_LINES } = {}) {
     this.camera = camera;
     this.minVpLines = minVpLines;
     this.tracker = new VisibilityTracker(camera, {
@@ -455,7 +453,6 @@ export class FogLogic {
       minConsensus: minVpLines,
       friction,
       minValid: minValid === null ? Math.max(1, roundHalfEven(0.12 * fps)) : minValid,
-      aboveHorizon,
     });
     // Before the first usable frame nothing is known: class "unknown", no limit (the records say why).
     this.shown = advise(null, { friction, measured: false });

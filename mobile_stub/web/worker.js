@@ -1,7 +1,7 @@
 // The page's Web Worker: the exported graphs in onnxruntime-web (WebAssembly) and the temporal logic
 // of fogsight-core.js, one record per frame in the schema of `fogsight run --jsonl`.
 import * as ort from "./ort/ort.wasm.min.mjs";
-import { FogLogic, DEFAULT_ABOVE_HORIZON, DEFAULT_MIN_VP_LINES, daylightProblem } from "./fogsight-core.js";
+import { FogLogic, DEFAULT_MIN_VP_LINES, daylightProblem } from "./fogsight-core.js";
 import { checkModel } from "./onnx-metadata.js";
 
 // The outputs the temporal logic reads (runtime/spec.py VISIBILITY declares them, and more).
@@ -76,7 +76,6 @@ async function init(message) {
       fps: message.fps,
       friction: message.friction,
       minVpLines: Number(hyper.min_vp_lines ?? DEFAULT_MIN_VP_LINES),
-      aboveHorizon: Number(hyper.above_horizon ?? DEFAULT_ABOVE_HORIZON),
     }),
   };
   return {

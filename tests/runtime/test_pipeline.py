@@ -50,7 +50,8 @@ def test_foggy_frames_give_ok_records_with_every_field(visibility_model, dense):
         assert record["speed_kmh"] == pytest.approx(record["speed_ms"] * 3.6, abs=1e-3)
         assert record["braking_distance_m"] < record["visibility_m"]
         # v / (g f): twice the braking distance over the speed (Table 3's column is half of this)
-        assert record["braking_time_s"] == pytest.approx(record["speed_ms"] / (9.8 * 0.35), rel=1e-6)
+        # (the records round to 4 decimals)
+        assert record["braking_time_s"] == pytest.approx(record["speed_ms"] / (9.8 * 0.35), abs=1e-4)
         assert record["braking_time_s"] == pytest.approx(
             2 * record["braking_distance_m"] / record["speed_ms"], rel=1e-4
         )
@@ -274,15 +275,16 @@ def test_one_foggy_frame_in_a_clear_drive_never_sets_the_advisory(visibility_mod
     frames = clear[:10] + synth_frames(1, k=0.06) + clear[10:]
     app = FogPipeline(SMALL, visibility_model, threads=1)
     records = [app.process(i, i / 25, frame).record for i, frame in enumerate(frames)]
-    assert {r.category for r in records} == {"none"}
+    # "unknown" until 3 frames said "no fog" and 0.5 s confirmed it; never a fog class.
+    assert [r.category for r in records] == ["unknown"] * 15 + ["none"] * (len(records) - 15)
     assert all(r.speed_ms is None for r in records)
-    assert all(r.visibility_at_least_m is not None for r in records[1:])  # how far the camera sees
+    assert all(r.visibility_at_least_m is not None for r in records[15:])  # how far the camera sees
 
 
 def test_a_clear_drive_says_no_fog_with_how_far_the_camera_resolves(visibility_model):
     app = pipeline(visibility_model)
-    records = [app.process(i, i / 25, frame).record for i, frame in enumerate(synth_frames(6, k=0.0))]
-    for record in records:
+    records = [app.process(i, i / 25, frame).record for i, frame in enumerate(synth_frames(20, k=0.0))]
+    for record in records[15:]:  # after 3 frames' evidence and 0.5 s of confirmation
         assert record.category == "none" and record.speed_ms is None
         assert record.visibility_m is None and record.visibility_at_least_m > 100
 

@@ -157,18 +157,18 @@ def test_tracker_rejects_empty_windows():
 
 
 def test_nothing_measured_is_unknown_not_no_fog():
-    """Frames without a road band (or whose band enters the sky without an inflection point) measured
-    nothing: class "unknown" with no bound; "no fog" needs min_valid frames of the window that say so
-    (an inflection point above the horizon, or a band that stops below it)."""
+    """Frames without a road band measured nothing: class "unknown" with no bound; "no fog" needs
+    min_valid frames of the window that say so (an inflection point above the horizon, or a band
+    without an inflection point: one that stops below the horizon or enters the sky)."""
     t = tracker(inflection_window=5, min_valid=2)
     nothing = dataclasses.replace(estimate(None), band_top=CAMERA.height - 1)  # no band
     into_sky = dataclasses.replace(estimate(None), band_top=int(V_H) - 20)  # a band, no inflection point
     stops_below = estimate(None)  # a band that stops below the horizon (row 400)
-    for e in (nothing, into_sky, nothing, into_sky, stops_below):
+    for e in (nothing, nothing, nothing, nothing, stops_below):
         state = t.integrate(e)
         assert state.advisory.category is FogCategory.UNKNOWN and not state.measured
         assert state.advisory.visibility_at_least_m is None and state.advisory.speed_ms is None
-    state = t.integrate(stops_below)  # the second in the window
+    state = t.integrate(into_sky)  # the second in the window
     assert state.measured and state.advisory.category is FogCategory.NONE
     assert state.visibility_at_least_m == pytest.approx(state.resolvable_m)
     above = t.integrate(estimate(V_H - 2.0))  # an inflection point above the horizon: no fog, measured
