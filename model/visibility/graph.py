@@ -137,9 +137,7 @@ def estimate_visibility(
     first, last = roi.first_column, roi.first_column + roi.columns
     conditions = growth_conditions(
         grey[:, first:last],
-        blocking_edges(
-            Edges(*(x[:, first:last] for x in edges)), t(h.step_tolerance), t(h.block_slope)
-        ),
+        blocking_edges(Edges(*(x[:, first:last] for x in edges)), t(h.step_tolerance), t(h.block_slope)),
         cx - first,
         seed_half_width,
         h.seed_rows,

@@ -97,10 +97,12 @@ def test_the_error_plot_is_written(tmp_path):
 # A fixed slice of suite 0 (512×383 drives, 24 frames, scored after 16): the errors the estimator
 # makes today. Deterministic; a change to the estimator moves them, and this test says by how much.
 SLICE = [  # (index, true visibility m, relative error of the settled estimate)
-    (16, 32.727, -0.1672),  # a vehicle ahead at 70 m
+    (16, 32.727, -0.1604),  # a vehicle ahead at 70 m
     (93, 23.392, -0.1405),
 ]
-CLEAR_DRIVE = 42  # a clear drive on which the estimator finds a consistent ~205 m "fog"
+# A clear drive on which the estimator used to find a consistent ~205 m "fog" (a road meeting the sky
+# in a step; the fit's residual test now rejects it): "no fog" on every settled frame.
+CLEAR_DRIVE = 42
 
 
 def test_a_fixed_slice_of_the_suite(visibility_model):
@@ -111,5 +113,4 @@ def test_a_fixed_slice_of_the_suite(visibility_model):
         assert d["unsafe"] == 0 and d["estimate"] == d["frames"] == 8  # every settled frame estimated
     clear = run_drive(0, CLEAR_DRIVE, visibility_model, frames=24, settle=16)
     assert clear["clear"] and clear["unsafe"] == 0
-    # The known false alarm (README: the clear drives' target is missed): "low fog" on 6 of 8 frames.
-    assert clear["fog_class"] == 6 and clear["estimate_m"] == pytest.approx(205.3, abs=1.0)
+    assert clear["fog_class"] == 0 and clear["no_fog"] == 8 and clear["estimate_m"] is None
