@@ -37,11 +37,8 @@ def advisory_text(record) -> str:
     parts = ["no fog" if record.category == "none" else f"{record.category.replace('_', ' ')} fog"]
     if record.visibility_m is not None:
         parts.append(f"visibility {record.visibility_m:.0f} m")
-    elif record.visibility_at_least_m is not None and record.category == "none":
-        parts.append(f"visibility > {record.visibility_at_least_m:.0f} m")  # no fog: how far it sees
     elif record.visibility_at_least_m is not None:
-        # Fog beyond what the camera resolves: the class is the densest the fog can be.
-        parts = [f"visibility > {record.visibility_at_least_m:.0f} m (at most {parts[0]})"]
+        parts.append(f"visibility > {record.visibility_at_least_m:.0f} m")  # no fog: how far it sees
     limit = record.speed_ms is not None
     parts.append(f"max {display_speed_kmh(record.speed_ms)} km/h" if limit else "no fog speed limit")
     return " | ".join(parts)  # ASCII: the video font has no other glyphs

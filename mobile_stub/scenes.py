@@ -40,6 +40,7 @@ MAX_T = 4000.0  # road hits beyond this are sky haze
 SIZES = ((512, 383), (640, 480), (960, 540), (1280, 720))
 DISTANCE_BINS_M = (30.0, 50.0, 100.0, 150.0, 200.0, 300.0)
 CLEAR_SHARE = 0.15
+SRGB_GAMMA = 2.2  # the encoding a drive's camera states (its true tone curve is drawn per drive)
 VIS_RANGE_M = (20.0, 300.0)  # k from 0.01 to 0.15
 
 
@@ -128,7 +129,9 @@ class DriveSpec:
 
     @property
     def camera(self) -> Camera:
-        """What the estimator is told: the intrinsics, the mount height and the mounting pitch."""
+        """What the estimator is told: the intrinsics, the mount height, the mounting pitch and that
+        the frames are sRGB-encoded (the nominal tone_gamma 2.2 a phone camera states; the drive's own
+        curve is γ 2.0–2.6 with an S-curve of random strength)."""
         return Camera(
             width=self.width,
             height=self.height,
@@ -137,6 +140,7 @@ class DriveSpec:
             cy=self.cy,
             mount_height_m=self.mount_height_m,
             pitch_deg=self.pitch_deg,
+            tone_gamma=SRGB_GAMMA,
         )
 
     @property

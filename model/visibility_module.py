@@ -15,7 +15,8 @@ CAMERA_INPUTS = VISIBILITY.scalar_keys("camera")
 
 
 class Visibility(nn.Module):
-    """Fog detection and visibility on one frame, the camera given as five 0-d float32 tensors.
+    """Fog detection and visibility on one frame, the camera given as 0-d float32 tensors (the
+    tone gamma optional: None is linear levels).
 
     The camera is an input, not a stored constant: the frame's H and W are dynamic too, so one model
     serves any camera.toml, and a recalibration needs no re-export.
@@ -69,15 +70,19 @@ class Visibility(nn.Module):
         cy: torch.Tensor,
         mount_height_m: torch.Tensor,
         pitch_deg: torch.Tensor,
+        tone_gamma: torch.Tensor | None = None,
     ) -> ops.VisibilityResult:
-        return ops.estimate_visibility(frame, focal_px, cx, cy, mount_height_m, pitch_deg, self.hyper)
+        return ops.estimate_visibility(
+            frame, focal_px, cx, cy, mount_height_m, pitch_deg, tone_gamma, hyper=self.hyper
+        )
 
 
 class VisibilityFrame(nn.Module):
     """The exported device graph: the camera's uint8 frame and its camera.toml values in, the
     per-frame estimate out, as a flat tuple in the order of ops.VisibilityResult's fields.
 
-    forward(frame (H, W, 3) uint8 RGB, focal_px, cx, cy, mount_height_m, pitch_deg (all () float32))
+    forward(frame (H, W, 3) uint8 RGB, focal_px, cx, cy, mount_height_m, pitch_deg, tone_gamma
+        (all () float32))
         → v_h, vp_score, vanishing_point (2,), v_i, band (2,) int64, band_top int64, fit_error, road,
         airlight, valid bool, fog bool, k, d_vis, profile (H,) (the others () float32).
     """
@@ -86,5 +91,5 @@ class VisibilityFrame(nn.Module):
         super().__init__()
         self.visibility = visibility
 
-    def forward(self, frame, focal_px, cx, cy, mount_height_m, pitch_deg):
-        return tuple(self.visibility(frame, focal_px, cx, cy, mount_height_m, pitch_deg))
+    def forward(self, frame, focal_px, cx, cy, mount_height_m, pitch_deg, tone_gamma):
+        return tuple(self.visibility(frame, focal_px, cx, cy, mount_height_m, pitch_deg, tone_gamma))

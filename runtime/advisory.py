@@ -59,9 +59,8 @@ class Advisory:
     """The fog class and speed advice for one visibility, in SI units.
 
     ``speed_ms`` (and the braking figures) are ``None`` when there is no fog speed limit: no fog, or
-    a visibility beyond what the camera resolves. In the latter case ``visibility_m`` is ``None`` and
-    ``visibility_at_least_m`` holds the lower bound; ``category`` is then the class of that bound, the
-    densest the fog can be.
+    a visibility beyond what the camera resolves. In the latter case ``visibility_m`` is ``None``,
+    ``visibility_at_least_m`` holds the lower bound and ``category`` is "none".
     """
 
     category: FogCategory
@@ -98,8 +97,10 @@ def advise(
     ``visibility_m`` of ``None`` or ``inf`` means no fog detected (the paper: fog exactly when
     v_i > v_h): class "none" ("no fog"). With ``resolvable_m`` (see ``resolvable_visibility_m``) the
     record still says how far the camera resolves (``visibility_at_least_m = resolvable_m``); a
-    detected fog whose visibility is at or beyond it is that lower bound, in the class of the bound
-    (the densest the fog can be), without a speed limit. Fog class "none" has no speed limit.
+    detected fog whose visibility is at or beyond it is "no fog" with that lower bound too: "low fog"
+    only when an estimate says so (issue 10; it used to be the class of the bound, and a clear day
+    whose road meets the sky in a step read "low fog, visibility > 514 m"). Class "none" has no
+    speed limit.
 
     ``measured=False`` says that nothing was measured (no road band, no inflection point, no frame
     yet): class "unknown" ("no estimate"), without a bound or a speed — never "no fog", which would
@@ -114,10 +115,10 @@ def advise(
         fog_category(visibility_m)  # a ValueError for a negative or non-numeric distance
         visibility_m = float(visibility_m)
     beyond = visibility_m is None or math.isinf(visibility_m)
-    if resolvable_m is not None and beyond:  # no fog detected: "no fog", and how far the camera sees
+    # No fog detected, or none the camera resolves (an inflection point under MIN_SEPARATION_PX below
+    # the horizon, which a clear sky's step also gives): "no fog", and how far the camera sees.
+    if resolvable_m is not None and (beyond or visibility_m >= resolvable_m):
         return Advisory(FogCategory.NONE, None, None, None, None, resolvable_m, f, reaction_s)
-    if resolvable_m is not None and visibility_m >= resolvable_m:  # fog, beyond what is resolved
-        return Advisory(fog_category(resolvable_m), None, None, None, None, resolvable_m, f, reaction_s)
     if beyond:
         return Advisory(FogCategory.NONE, visibility_m, None, None, None, None, f, reaction_s)
     category = fog_category(visibility_m)

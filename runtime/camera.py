@@ -49,7 +49,11 @@ _COMMENTS = {
     "cy": "principal point (u0, v0)",
     "mount_height_m": "H, height of the optical centre above the road",
     "pitch_deg": "theta, positive looking down; used until a horizon is found",
+    "tone_gamma": "encoding gamma of the frames' levels: 1 linear, 2.2 sRGB (optional, default 1)",
 }
+TONE_GAMMA_RANGE = (0.5, 3.5)
+# Keys camera.toml may leave out, with their default.
+_OPTIONAL = {"tone_gamma": 1.0}
 
 
 def _is_number(value: object) -> bool:
@@ -67,6 +71,9 @@ class Camera:
     cy: float
     mount_height_m: float
     pitch_deg: float
+    # The encoding of the frames' levels (luminance ∝ level^γ): 1 for linear levels, 2.2 for the sRGB
+    # a phone camera delivers. The visibility graph fits Koschmieder's law to luminance.
+    tone_gamma: float = 1.0
 
     def __post_init__(self) -> None:
         for key in ("width", "height"):
@@ -76,7 +83,7 @@ class Camera:
             if value <= 0:
                 raise FogsightError(f"[camera] {key} must be > 0 (got {value})")
             object.__setattr__(self, key, int(value))
-        for key in ("focal_px", "cx", "cy", "mount_height_m", "pitch_deg"):
+        for key in ("focal_px", "cx", "cy", "mount_height_m", "pitch_deg", "tone_gamma"):
             value = getattr(self, key)
             if not _is_number(value) and not isinstance(value, np.floating | np.integer):
                 raise FogsightError(f"[camera] {key} must be a number (got {value!r})")
@@ -95,6 +102,9 @@ class Camera:
                 f"[camera] mount_height_m must be in (0, {MAX_MOUNT_HEIGHT_M:g}] m "
                 f"(got {self.mount_height_m})"
             )
+        low, high = TONE_GAMMA_RANGE
+        if not low <= self.tone_gamma <= high:
+            raise FogsightError(f"[camera] tone_gamma must be in [{low:g}, {high:g}] (got {self.tone_gamma})")
         if abs(self.pitch_deg) > MAX_PITCH_DEG:
             raise FogsightError(
                 f"[camera] pitch_deg must be within ±{MAX_PITCH_DEG:g} degrees (got {self.pitch_deg})"
@@ -179,6 +189,7 @@ _KEYS = tuple(f.name for f in fields(Camera))
 
 def camera_from_mapping(table: dict, source: str = "camera") -> Camera:
     """A ``Camera`` from the ``[camera]`` table's mapping; every key required, no unknown keys."""
+    table = {**_OPTIONAL, **table}
     missing = [key for key in _KEYS if key not in table]
     if missing:
         raise FogsightError(f"{source}: [camera] is missing the key {missing[0]!r}")

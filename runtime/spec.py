@@ -157,6 +157,9 @@ VISIBILITY = GraphSpec(
             "pitch_deg",
             "degrees, positive looking down (used until a horizon is found)",
         ),
+        ScalarInput(
+            "tone_gamma", "camera", "tone_gamma", "the frames' encoding gamma (1: linear, 2.2: sRGB)"
+        ),
     ),
     outputs=(
         _scalar("v_h", "px, row of the horizon used (vanishing point, else calibrated)"),

@@ -59,13 +59,15 @@ export const brakingTimeS = (v, f, g = G) => v / (g * f);
 
 // -- runtime/camera.py (the geometry the tracker uses) ----------------------------------------------
 
-export const CAMERA_KEYS = ["width", "height", "focal_px", "cx", "cy", "mount_height_m", "pitch_deg"];
+export const CAMERA_KEYS = ["width", "height", "focal_px", "cx", "cy", "mount_height_m", "pitch_deg", "tone_gamma"];
+const CAMERA_OPTIONAL = { tone_gamma: 1.0 }; // keys camera.toml may leave out, with their default
 
 /** The camera's values checked as runtime/camera.py checks them; throws an Error with the key. */
 export function checkCamera(table) {
   const camera = {};
   for (const key of CAMERA_KEYS) {
-    const value = table[key];
+    const given = table[key];
+    const value = (given === undefined || given === "") && key in CAMERA_OPTIONAL ? CAMERA_OPTIONAL[key] : given;
     if (value === undefined || value === null || value === "") throw new Error(`[camera] is missing the key '${key}'`);
     const number = Number(value);
     if (!Number.isFinite(number)) throw new Error(`[camera] ${key} must be a number (got ${value})`);
@@ -79,6 +81,7 @@ export function checkCamera(table) {
   if (!(camera.cy >= 0 && camera.cy <= camera.height)) throw new Error(`[camera] cy must lie inside the frame`);
   if (!(camera.mount_height_m > 0 && camera.mount_height_m <= 10)) throw new Error(`[camera] mount_height_m must be in (0, 10] m`);
   if (Math.abs(camera.pitch_deg) > 30) throw new Error(`[camera] pitch_deg must be within ±30 degrees`);
+  if (!(camera.tone_gamma >= 0.5 && camera.tone_gamma <= 3.5)) throw new Error(`[camera] tone_gamma must be in [0.5, 3.5]`);
   return camera;
 }
 
@@ -112,11 +115,9 @@ export function advise(visibilityM, { friction = "wet", reactionS = REACTION_S, 
   if (!measured) return advisory("unknown", null, null, null, null, null, f);
   if (visibilityM !== null) fogCategory(visibilityM);
   const beyond = visibilityM === null || visibilityM === Infinity;
-  // No fog detected: "no fog", and how far the camera sees.
-  if (resolvableM !== null && beyond) return advisory("none", null, null, null, null, resolvableM, f);
-  // Fog beyond what is resolved: the lower bound, in the class of the bound (the densest it can be).
-  if (resolvableM !== null && visibilityM >= resolvableM) {
-    return advisory(fogCategory(resolvableM), null, null, null, null, resolvableM, f);
+  // No fog detected, or none the camera resolves: "no fog", and how far the camera sees.
+  if (resolvableM !== null && (beyond || visibilityM >= resolvableM)) {
+    return advisory("none", null, null, null, null, resolvableM, f);
   }
   if (beyond) return advisory("none", visibilityM, null, null, null, null, f);
   const category = fogCategory(visibilityM);
@@ -522,11 +523,8 @@ export function advisoryText(record) {
   if (record.category === "unknown") return "no estimate | no speed advice"; // neither fog nor "no fog"
   let parts = [record.category === "none" ? "no fog" : `${record.category.replace("_", " ")} fog`];
   if (record.visibility_m !== null) parts.push(`visibility ${pyFixed(record.visibility_m, 0)} m`);
-  else if (record.visibility_at_least_m !== null && record.category === "none") {
+  else if (record.visibility_at_least_m !== null) {
     parts.push(`visibility > ${pyFixed(record.visibility_at_least_m, 0)} m`); // no fog: how far it sees
-  } else if (record.visibility_at_least_m !== null) {
-    // Fog beyond what the camera resolves: the class is the densest the fog can be.
-    parts = [`visibility > ${pyFixed(record.visibility_at_least_m, 0)} m (at most ${parts[0]})`];
   }
   parts.push(record.speed_ms !== null ? `max ${displaySpeedKmh(record.speed_ms)} km/h` : "no fog speed limit");
   return parts.join(" | ");

@@ -43,7 +43,9 @@ class Hyper(NamedTuple):
     band_width: int = 32  # most central band columns of the per-row median
     above_horizon: float = 5.0  # rows the band must rise above the horizon (the region enters the sky)
     min_contrast: float = 8.0  # least fitted A∞ − R of an inflection point, grey levels
-    max_residual: float = 0.05  # most rms residual of a kept fit, as a share of its A∞ − R
+    max_residual: float = 0.04  # most rms residual of a kept fit, as a share of its A∞ − R
+    saturated: float = 250.0  # grey level from which a profile row is left out of the fits (clipped)
+    fit_grid: int = 24  # inflection candidates on a geometric grid of v_c − v_h (the whole profile)
     profile_sigma: float = 1.5  # rows
     candidates: int = 8  # derivative maxima fitted
     min_slope: float = 0.05  # grey levels per row, least slope of a candidate
@@ -90,6 +92,7 @@ def estimate_visibility(
     cy: torch.Tensor,
     mount_height_m: torch.Tensor,
     pitch_deg: torch.Tensor,
+    tone_gamma: torch.Tensor | None = None,
     hyper: Hyper | None = None,
 ) -> VisibilityResult:
     """Steps 1–8 on one frame.
@@ -101,6 +104,7 @@ def estimate_visibility(
     Args:
         frame: (H, W, 3) uint8 RGB.
         focal_px, cx, cy, mount_height_m, pitch_deg: () the camera (camera.toml), float32.
+        tone_gamma: () the camera's encoding gamma (camera.toml; None: linear levels, γ = 1).
         hyper: Hyper (the defaults when None).
     Returns:
         VisibilityResult.
@@ -161,6 +165,9 @@ def estimate_visibility(
         t(h.min_slope),
         t(h.min_contrast),
         max_residual=t(h.max_residual),
+        tone_gamma=tone_gamma,
+        saturated=h.saturated,
+        grid=h.fit_grid,
     )
     # The drawn curve: the band's rows of any band (also one that stays below the horizon), −1 elsewhere
     # (and on the rows above the crop).

@@ -177,6 +177,9 @@ def inflection(
     refine_span: float = 2.0,
     refine_steps: int = 21,
     max_residual: torch.Tensor | None = None,
+    tone_gamma: torch.Tensor | None = None,
+    saturated: float | None = None,
+    grid: int = 0,
 ) -> Inflection:
     """Step 7: the inflection row v_i of the band's profile.
 
@@ -197,12 +200,25 @@ def inflection(
         max_residual: () most rms residual of a kept fit over its A∞ − R (None: no limit). A road
             that meets a clear sky at the horizon is a step, not Koschmieder's curve: on the
             randomised suite its fits leave 4–11 % of the contrast, fog's 1–5 % (README).
+        tone_gamma: () the camera's encoding gamma (None: linear levels): the profile is made linear
+            in luminance, 255·(I/255)^γ, before the candidates and the fits — Koschmieder's law holds
+            for luminance, not for sRGB-encoded levels.
+        saturated: grey level from which a row is left out of the fits (a clipped fog says nothing
+            about the curve); None: every row.
+        grid: candidates added on a geometric grid of v_c − v_h from 0.5 rows to the frame
+            height (the whole profile fitted, not only at its steepest rows); the refinement then
+            spans the grid's step at the chosen row.
     Returns:
         Inflection (its `curve` is the monotone profile the candidates come from).
     """
     height = profile.shape[0]
     dtype = profile.dtype
     rows = torch.arange(height, dtype=dtype, device=profile.device)
+    weight = (rows >= band.top.to(dtype)).to(dtype)
+    if saturated is not None:
+        weight = weight * (profile < saturated).to(dtype)
+    if tone_gamma is not None:
+        profile = 255.0 * (profile.clamp(0.0, 255.0) / 255.0) ** tone_gamma
     mono = monotone_profile(profile, band.top, sigma)
     # −dI/dv by central differences (one-sided at the ends) and its two neighbours, from one
     # replicate-padded copy of the curve: pad[v] = I(v − 2).
@@ -221,20 +237,30 @@ def inflection(
     )
     score = slope * (peak.to(dtype) * band.found) - (1.0 - band.found)
     best_slope, index = torch.topk(score, candidates)
-    fit = fit_rows(profile, (rows >= top).to(dtype), rows, v_h)
-    error, road, airlight = koschmieder_fit(fit, index.to(dtype))
+    fit = fit_rows(profile, weight, rows, v_h)
+    rows_c = index.to(dtype)
+    found_c = best_slope > 0
+    ratio = 1.0
+    if grid > 0:
+        ratio = (2.0 * height) ** (1.0 / max(grid - 1, 1))  # v_c − v_h from 0.5 to the height
+        on_grid = v_h + 0.5 * ratio ** torch.arange(grid, dtype=dtype, device=profile.device)
+        rows_c = torch.cat([rows_c, on_grid])
+        found_c = torch.cat([found_c, (on_grid < height - 2) & (band.found > 0.5)])
+    error, road, airlight = koschmieder_fit(fit, rows_c)
     contrast = airlight - road
-    usable = (best_slope > 0) & (contrast >= min_contrast)
+    usable = found_c & (contrast >= min_contrast)
     if max_residual is not None:  # error is a mean square: compare squares (contrast > 0 here)
         usable = usable & (error <= max_residual * max_residual * contrast * contrast)
     usable = usable.to(dtype)
     pick = torch.argmin(error + BIG * (1.0 - usable))
     found = usable.max()
-    row = index.index_select(0, pick.reshape(1)).to(dtype)  # (1,)
-    # Sub-pixel: the fit error on a grid of rows around the chosen maximum, then the vertex of the
-    # parabola through the grid's least error and its two neighbours.
-    offsets = torch.linspace(-refine_span, refine_span, refine_steps, device=profile.device)
-    spacing = 2.0 * refine_span / (refine_steps - 1)
+    row = rows_c.index_select(0, pick.reshape(1))  # (1,)
+    # Sub-pixel: the fit error on a grid of rows around the chosen candidate (at least ±refine_span,
+    # at most the candidate grid's step there), then the vertex of the parabola through the grid's
+    # least error and its two neighbours.
+    span = ((row - v_h).clamp_min(0.0) * (ratio - 1.0)).clamp_min(refine_span)  # (1,) rows
+    offsets = torch.linspace(-1.0, 1.0, refine_steps, device=profile.device) * span
+    spacing = 2.0 * span / (refine_steps - 1)
     grid_error, _, _ = koschmieder_fit(fit, row + offsets)
     at = torch.argmin(grid_error[1:-1]).reshape(1)  # (1,) index of the least error, minus one
     e0, e1, e2 = (grid_error.index_select(0, at + i) for i in range(3))

@@ -83,7 +83,7 @@ def test_advisory_texts():
     assert advisory_text(record_of(advise(None))) == "no fog | no fog speed limit"
     assert advisory_text(record_of(advise(2000.0))) == "no fog | visibility 2000 m | no fog speed limit"
     bound = advise(600.0, resolvable_m=510.0)  # fog beyond what the camera resolves
-    assert advisory_text(record_of(bound)) == "visibility > 510 m (at most low fog) | no fog speed limit"
+    assert advisory_text(record_of(bound)) == "no fog | visibility > 510 m | no fog speed limit"
     clear = advise(None, resolvable_m=510.0)  # no fog detected
     assert advisory_text(record_of(clear)) == "no fog | visibility > 510 m | no fog speed limit"
     unknown = advise(None, resolvable_m=510.0, measured=False)  # nothing measured

@@ -129,8 +129,8 @@ def test_advise_beyond_the_resolvable_distance_gives_a_lower_bound_and_no_limit(
         assert a.visibility_m is None and a.visibility_at_least_m == limit
         assert a.speed_ms is None and a.speed_kmh is None and not a.limited
         assert a.braking_distance_m is None and a.braking_time_s is None
-        # Detected fog beyond ~514 m: at most low fog; no fog detected (None, inf): "no fog".
-        assert a.category == ("none" if visibility in (math.inf, None) else "low")
+        # Detected fog beyond ~514 m, or none detected (None, inf): "no fog" with the bound.
+        assert a.category == "none"
     a = advise(120.0, resolvable_m=limit)
     assert a.visibility_m == 120.0 and a.visibility_at_least_m is None and a.limited
     assert a.category == "moderate"

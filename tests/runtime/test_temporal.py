@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
 
-from fogsight.runtime.advisory import advise
+from fogsight.runtime.advisory import FogCategory, advise
 from fogsight.runtime.temporal import AdvisoryHold, HorizonFilter, InflectionFilter
 
 
@@ -148,8 +149,9 @@ def test_the_limit_is_lifted_only_after_the_hold():
 
 def test_with_the_same_speed_the_denser_class_ranks_lower():
     hold = AdvisoryHold(hold_s=1.0, confirm_s=0.0)
-    bound_low = advise(600.0, resolvable_m=500.0)  # fog beyond what is resolved: at most low, no limit
-    assert bound_low.category.value == "low" and bound_low.speed_ms is None
+    # A fog class without a speed limit (advise gives none today: the ranking holds for any advisory).
+    bound_low = dataclasses.replace(advise(None, resolvable_m=500.0), category=FogCategory.LOW)
+    assert bound_low.speed_ms is None
     hold.update(0.0, CLEAR)
     assert hold.update(0.25, bound_low) is bound_low  # at once
     assert hold.update(0.5, CLEAR) is bound_low
