@@ -97,11 +97,12 @@ def test_the_error_plot_is_written(tmp_path):
 # A fixed slice of suite 0 (512×383 drives, 24 frames, scored after 16): the errors the estimator
 # makes today. Deterministic; a change to the estimator moves them, and this test says by how much.
 SLICE = [  # (index, true visibility m, relative error of the settled estimate)
-    (16, 32.727, -0.1604),  # a vehicle ahead at 70 m
-    (93, 23.392, -0.1405),
+    (16, 32.727, -0.0282),  # a vehicle ahead at 70 m (−16.7 % before the fit on luminance)
+    (93, 23.392, -0.0697),  # (−14.1 % before)
 ]
 # A clear drive on which the estimator used to find a consistent ~205 m "fog" (a road meeting the sky
-# in a step; the fit's residual test now rejects it): "no fog" on every settled frame.
+# in a step): its fits on luminance put the inflection point ~2.3 px below the horizon, under what the
+# camera resolves, which is "no fog" with the bound on every settled frame.
 CLEAR_DRIVE = 42
 
 
