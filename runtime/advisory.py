@@ -71,6 +71,10 @@ class Advisory:
     visibility_at_least_m: float | None = None
     friction: float = WET_ASPHALT
     reaction_s: float = REACTION_S
+    # The estimate's range (m) when there is one: the speed and braking figures are the lower end's;
+    # ``visibility_high_m`` is inf when the range has no upper end.
+    visibility_low_m: float | None = None
+    visibility_high_m: float | None = None
 
     @property
     def speed_kmh(self) -> float | None:
@@ -91,6 +95,8 @@ def advise(
     resolvable_m: float | None = None,
     g: float = G,
     measured: bool = True,
+    low_m: float | None = None,
+    high_m: float | None = None,
 ) -> Advisory:
     """The fog class and maximum safe speed for ``visibility_m``.
 
@@ -101,6 +107,10 @@ def advise(
     only when an estimate says so (issue 10; it used to be the class of the bound, and a clear day
     whose road meets the sky in a step read "low fog, visibility > 514 m"). Class "none" has no
     speed limit.
+
+    ``low_m`` and ``high_m`` are the estimate's range (m, ``low_m ≤ visibility_m ≤ high_m``): the
+    class is the estimate's, the speed and braking figures are those of ``low_m`` (the driver stops
+    within the nearest visibility the measurement allows).
 
     ``measured=False`` says that nothing was measured (no road band, no inflection point, no frame
     yet): class "unknown" ("no estimate"), without a bound or a speed — never "no fog", which would
@@ -122,9 +132,20 @@ def advise(
     if beyond:
         return Advisory(FogCategory.NONE, visibility_m, None, None, None, None, f, reaction_s)
     category = fog_category(visibility_m)
+    if low_m is not None and not 0.0 < low_m <= visibility_m <= (math.inf if high_m is None else high_m):
+        raise ValueError(f"the range {low_m}..{high_m} m must hold the visibility {visibility_m} m")
     if category is FogCategory.NONE:
-        return Advisory(category, visibility_m, None, None, None, None, f, reaction_s)
-    v = safe_speed_ms(visibility_m, f, reaction_s, g)
+        return Advisory(category, visibility_m, None, None, None, None, f, reaction_s, low_m, high_m)
+    v = safe_speed_ms(visibility_m if low_m is None else low_m, f, reaction_s, g)
     return Advisory(
-        category, visibility_m, v, braking_distance_m(v, f, g), braking_time_s(v, f, g), None, f, reaction_s
+        category,
+        visibility_m,
+        v,
+        braking_distance_m(v, f, g),
+        braking_time_s(v, f, g),
+        None,
+        f,
+        reaction_s,
+        low_m,
+        high_m,
     )

@@ -58,6 +58,8 @@ class FrameRecord:
     category: str  # fog class shown: unknown (nothing measured) | none | low | moderate | dense | very_dense
     visibility_m: float | None  # shown visibility distance; None when not resolvable or clear
     visibility_at_least_m: float | None  # the lower bound when the visibility is beyond what is resolved
+    visibility_low_m: float | None  # the shown estimate's range (m): its lower end sets the speed
+    visibility_high_m: float | None  # its upper end (None: none, or no upper end)
     speed_ms: float | None  # maximum safe speed shown; None without a fog speed limit
     speed_kmh: float | None  # the same in km/h, for display
     braking_distance_m: float | None
@@ -253,6 +255,8 @@ def advisory_fields(advisory: Advisory) -> dict:
         "category": advisory.category.value,
         "visibility_m": advisory.visibility_m,
         "visibility_at_least_m": advisory.visibility_at_least_m,
+        "visibility_low_m": advisory.visibility_low_m,
+        "visibility_high_m": advisory.visibility_high_m,
         "speed_ms": advisory.speed_ms,
         "speed_kmh": advisory.speed_kmh,
         "braking_distance_m": advisory.braking_distance_m,

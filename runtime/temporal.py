@@ -56,6 +56,7 @@ class Inflection:
     row: float | None  # filtered v_i, px; None until a first valid value
     valid_in_window: int  # how many of the last values were valid
     age_frames: int  # frames since the last valid per-frame value (0: this frame)
+    spread: float | None = None  # 1.4826 × the median absolute deviation of the window's values, px
 
 
 class InflectionFilter:
@@ -95,10 +96,18 @@ class InflectionFilter:
             self._established = True
         if not self._values or not self._established:
             return Inflection(None, len(self._values), self._age)
-        ordered = sorted(self._values)
-        middle = len(ordered) // 2
-        median = ordered[middle] if len(ordered) % 2 else 0.5 * (ordered[middle - 1] + ordered[middle])
-        return Inflection(median, len(ordered), self._age)
+        median = _median(self._values)
+        spread = MAD_TO_SIGMA * _median([abs(value - median) for value in self._values])
+        return Inflection(median, len(self._values), self._age, spread)
+
+
+MAD_TO_SIGMA = 1.4826  # the median absolute deviation of a normal distribution is 0.6745 σ
+
+
+def _median(values) -> float:
+    ordered = sorted(values)
+    middle = len(ordered) // 2
+    return ordered[middle] if len(ordered) % 2 else 0.5 * (ordered[middle - 1] + ordered[middle])
 
 
 def _finite(value: float | None) -> bool:

@@ -37,6 +37,8 @@ from .session import open_session
 from .spec import VISIBILITY
 from .temporal import HorizonFilter, InflectionFilter
 
+# Half a row: v_i and v_h are each found to about that (README "What the camera can resolve").
+ROW_QUANTUM_PX = 0.5
 # The consensus a vanishing point needs when the estimator states none (a test's stand-in); a model's
 # own value is the hyper-parameter in its metadata.
 DEFAULT_MIN_VP_LINES = 3.0
@@ -244,6 +246,16 @@ class VisibilityTracker:
         """Run the estimator on one frame and integrate it."""
         return self.integrate(self.estimator(frame))
 
+    def visibility_range(self, separation: float, v_h: float, spread: float | None) -> tuple[float, float]:
+        """The visibility for the separation v_i − v_h ± δ (m, m; inf without an upper end), with
+        δ = ROW_QUANTUM_PX + the window's spread of separations (its fit noise and the horizon's
+        motion): the row quantisation of v_i and v_h, and what the frames disagree by."""
+        delta = ROW_QUANTUM_PX + (spread or 0.0)
+        low = self.camera.visibility_from_inflection(v_h + separation + delta, v_h).visibility_m
+        if separation <= delta:
+            return low, math.inf
+        return low, self.camera.visibility_from_inflection(v_h + separation - delta, v_h).visibility_m
+
     def integrate(self, estimate: FrameVisibility) -> TrackedVisibility:
         """Integrate one per-frame estimate."""
         self.frames += 1
@@ -261,11 +273,19 @@ class VisibilityTracker:
         measured = filtered.row is not None or sum(self._no_fog) >= self.min_valid
         v_h = horizon.row
         v_i = None if filtered.row is None else v_h + filtered.row
-        k = visibility = None
+        k = visibility = low = high = None
         if v_i is not None and v_i > v_h:
             k, visibility = self.camera.visibility_from_inflection(v_i, v_h)
+            low, high = self.visibility_range(v_i - v_h, v_h, filtered.spread)
         resolvable = resolvable_visibility_m(self.camera, v_h)
-        advisory = advise(visibility, friction=self.friction, resolvable_m=resolvable, measured=measured)
+        advisory = advise(
+            visibility,
+            friction=self.friction,
+            resolvable_m=resolvable,
+            measured=measured,
+            low_m=low,
+            high_m=high,
+        )
         return TrackedVisibility(
             frame=estimate,
             horizon_row=v_h,

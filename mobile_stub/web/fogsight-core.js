@@ -95,8 +95,10 @@ export const MIN_SEPARATION_PX = 3.0;
 export const resolvableVisibilityM = (camera, vH, minSeparationPx = MIN_SEPARATION_PX) =>
   visibilityFromSeparation(minSeparationPx, lamAt(camera, vH));
 
-function advisory(category, visibilityM, speedMs, brakingM, brakingS, atLeastM, friction) {
+function advisory(category, visibilityM, speedMs, brakingM, brakingS, atLeastM, friction, lowM = null, highM = null) {
   return {
+    visibility_low_m: lowM,
+    visibility_high_m: highM,
     category,
     visibility_m: visibilityM,
     speed_ms: speedMs,
@@ -110,7 +112,7 @@ function advisory(category, visibilityM, speedMs, brakingM, brakingS, atLeastM, 
 
 /** advise(): the fog class and maximum safe speed for a visibility (null: not measurable);
  * measured false: nothing was measured, class "unknown" without a bound or a speed. */
-export function advise(visibilityM, { friction = "wet", reactionS = REACTION_S, resolvableM = null, g = G, measured = true } = {}) {
+export function advise(visibilityM, { friction = "wet", reactionS = REACTION_S, resolvableM = null, g = G, measured = true, lowM = null, highM = null } = {}) {
   const f = frictionCoefficient(friction);
   if (!measured) return advisory("unknown", null, null, null, null, null, f);
   if (visibilityM !== null) fogCategory(visibilityM);
@@ -121,9 +123,13 @@ export function advise(visibilityM, { friction = "wet", reactionS = REACTION_S, 
   }
   if (beyond) return advisory("none", visibilityM, null, null, null, null, f);
   const category = fogCategory(visibilityM);
-  if (category === "none") return advisory(category, visibilityM, null, null, null, null, f);
-  const v = safeSpeedMs(visibilityM, f, reactionS, g);
-  return advisory(category, visibilityM, v, brakingDistanceM(v, f, g), brakingTimeS(v, f, g), null, f);
+  if (lowM !== null && !(lowM > 0 && lowM <= visibilityM && visibilityM <= (highM === null ? Infinity : highM))) {
+    throw new RangeError(`the range ${lowM}..${highM} m must hold the visibility ${visibilityM} m`);
+  }
+  if (category === "none") return advisory(category, visibilityM, null, null, null, null, f, lowM, highM);
+  // The speed and braking figures are those of the range's lower end.
+  const v = safeSpeedMs(lowM === null ? visibilityM : lowM, f, reactionS, g);
+  return advisory(category, visibilityM, v, brakingDistanceM(v, f, g), brakingTimeS(v, f, g), null, f, lowM, highM);
 }
 
 // -- runtime/temporal.py --------------------------------------------------------------------------
@@ -185,12 +191,19 @@ export class InflectionFilter {
       }
     }
     if (this.validFrames.filter(Boolean).length >= this.minValid) this.established = true;
-    if (!this.values.length || !this.established) return { row: null, validInWindow: this.values.length, ageFrames: this.age };
-    const ordered = [...this.values].sort((a, b) => a - b);
-    const middle = Math.floor(ordered.length / 2);
-    const median = ordered.length % 2 ? ordered[middle] : 0.5 * (ordered[middle - 1] + ordered[middle]);
-    return { row: median, validInWindow: ordered.length, ageFrames: this.age };
+    if (!this.values.length || !this.established) return { row: null, validInWindow: this.values.length, ageFrames: this.age, spread: null };
+    const m = median(this.values);
+    const spread = MAD_TO_SIGMA * median(this.values.map((value) => Math.abs(value - m)));
+    return { row: m, validInWindow: this.values.length, ageFrames: this.age, spread };
   }
+}
+
+export const MAD_TO_SIGMA = 1.4826; // the median absolute deviation of a normal distribution is 0.6745 σ
+
+function median(values) {
+  const ordered = [...values].sort((a, b) => a - b);
+  const middle = Math.floor(ordered.length / 2);
+  return ordered.length % 2 ? ordered[middle] : 0.5 * (ordered[middle - 1] + ordered[middle]);
 }
 
 // Lexicographic comparison of [speed, -density] ranks.
@@ -260,6 +273,7 @@ export class AdvisoryHold {
 // -- runtime/visibility.py ------------------------------------------------------------------------
 
 export const DEFAULT_MIN_VP_LINES = 3.0;
+export const ROW_QUANTUM_PX = 0.5; // v_i and v_h are each found to about half a row
 
 /** says_no_fog(): the frame's own evidence of no fog (an inflection point not below the horizon, or a
  * road band without one); a frame without a band measured nothing. */
@@ -320,9 +334,17 @@ export class VisibilityTracker {
     const vI = filtered.row === null ? null : vH + filtered.row;
     let k = null;
     let visibility = null;
+    let low = null;
+    let high = null;
     if (vI !== null && vI > vH) {
       k = (2.0 * (vI - vH)) / lamAt(this.camera, vH);
       visibility = visibilityFromExtinction(k);
+      // VisibilityTracker.visibility_range: the separation ± (ROW_QUANTUM_PX + the window's spread).
+      const separation = vI - vH;
+      const delta = ROW_QUANTUM_PX + (filtered.spread ?? 0.0);
+      const at = (row) => visibilityFromExtinction((2.0 * (row - vH)) / lamAt(this.camera, vH));
+      low = at(vH + separation + delta);
+      high = separation <= delta ? Infinity : at(vH + separation - delta);
     }
     const resolvable = resolvableVisibilityM(this.camera, vH);
     return {
@@ -334,7 +356,7 @@ export class VisibilityTracker {
       k_per_m: k,
       visibility_m: visibility,
       resolvable_m: resolvable,
-      advisory: advise(visibility, { friction: this.friction, resolvableM: resolvable, measured }),
+      advisory: advise(visibility, { friction: this.friction, resolvableM: resolvable, measured, lowM: low, highM: high }),
       measured,
     };
   }
@@ -437,7 +459,7 @@ function jsonNumber(value) {
 }
 
 const RECORD_KEYS = [
-  "frame", "t", "status", "reason", "fog", "category", "visibility_m", "visibility_at_least_m", "speed_ms",
+  "frame", "t", "status", "reason", "fog", "category", "visibility_m", "visibility_at_least_m", "visibility_low_m", "visibility_high_m", "speed_ms",
   "speed_kmh", "braking_distance_m", "braking_time_s", "horizon_row", "inflection_row", "k", "consensus", "fade", "latency_ms",
   "dropped", "note",
 ];
@@ -496,6 +518,8 @@ export class FogLogic {
       category: shown.category,
       visibility_m: shown.visibility_m,
       visibility_at_least_m: shown.visibility_at_least_m,
+      visibility_low_m: shown.visibility_low_m,
+      visibility_high_m: shown.visibility_high_m,
       speed_ms: shown.speed_ms,
       speed_kmh: shown.speed_kmh,
       braking_distance_m: shown.braking_distance_m,

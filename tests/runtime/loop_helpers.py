@@ -25,6 +25,8 @@ RECORD_KEYS = {
     "category",
     "visibility_m",
     "visibility_at_least_m",
+    "visibility_low_m",
+    "visibility_high_m",
     "speed_ms",
     "speed_kmh",
     "braking_distance_m",

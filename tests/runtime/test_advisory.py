@@ -148,3 +148,13 @@ def test_advisory_is_typed_si():
     assert a.category == "dense" and a.visibility_m == 50.0
     assert a.speed_kmh == pytest.approx(a.speed_ms * 3.6)
     assert a.reaction_s == 5.0 and a.friction == 0.35
+
+
+def test_the_speed_is_the_lower_end_of_the_range():
+    a = advise(100.0, low_m=80.0, high_m=130.0)
+    assert a.category == "moderate" and a.visibility_m == 100.0  # the class is the estimate's
+    assert a.visibility_low_m == 80.0 and a.visibility_high_m == 130.0
+    assert a.speed_ms == pytest.approx(safe_speed_ms(80.0, "wet")) and a.speed_ms < advise(100.0).speed_ms
+    assert advise(100.0, low_m=80.0, high_m=math.inf).visibility_high_m == math.inf
+    with pytest.raises(ValueError):
+        advise(100.0, low_m=120.0, high_m=130.0)  # a range that does not hold the estimate

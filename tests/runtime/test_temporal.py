@@ -229,3 +229,11 @@ def test_no_fog_after_unknown_needs_confirmation_and_unknown_after_no_fog_the_ho
     shown = [hold.update(i * STEP, a).category.value for i, a in enumerate([CLEAR] * 4 + [unknown] * 6)]
     # "no fog" once 0.5 s of frames said so; back to "unknown" once 1 s of frames measured nothing.
     assert shown == ["unknown"] * 2 + ["none"] * 6 + ["unknown"] * 2
+
+
+def test_the_inflection_window_states_its_spread():
+    f = InflectionFilter(window=5)
+    for row in (10.0, 11.0, 12.0, 14.0, 30.0):  # median 12, absolute deviations 2 1 0 2 18: MAD 2
+        state = f.update(row)
+    assert state.row == 12.0 and state.spread == pytest.approx(1.4826 * 2.0)
+    assert InflectionFilter().update(None).spread is None

@@ -13,6 +13,7 @@ from fogsight.mobile_stub.synth import SynthDrive
 from fogsight.runtime.advisory import FogCategory, resolvable_visibility_m
 from fogsight.runtime.camera import DEFAULT_CAMERA
 from fogsight.runtime.errors import FogsightError
+from fogsight.runtime.physics import safe_speed_ms
 from fogsight.runtime.visibility import FrameVisibility, VisibilityEstimator, VisibilityTracker
 
 CAMERA = DEFAULT_CAMERA
@@ -62,7 +63,9 @@ def test_filtered_rows_give_the_visibility_and_the_advisory():
     assert state.visibility_m == pytest.approx(100.0, rel=1e-9)
     assert state.k_per_m == pytest.approx(0.03, rel=1e-9)
     assert state.advisory.category is FogCategory.MODERATE
-    assert state.advisory.speed_ms == pytest.approx(14.15, abs=0.01)  # the paper's Table 2 at 100 m
+    # The speed is that of the lower end of the range (the paper's Table 2 gives 14.15 m/s at 100 m itself).
+    assert state.advisory.speed_ms == pytest.approx(safe_speed_ms(state.advisory.visibility_low_m, "wet"))
+    assert state.advisory.speed_ms < 14.15
     assert state.visibility_at_least_m is None
     assert state.resolvable_m == pytest.approx(resolvable_visibility_m(CAMERA, V_H))
 
@@ -176,3 +179,24 @@ def test_nothing_measured_is_unknown_not_no_fog():
     for _ in range(5):  # the window forgets the evidence
         state = t.integrate(nothing)
     assert state.advisory.category is FogCategory.UNKNOWN  # nothing in the window says "no fog" now
+
+
+def test_the_estimate_has_a_range_from_half_a_row_and_the_frames_spread():
+    t = tracker(inflection_window=5)
+    v_i = rows_of(100.0)
+    for _ in range(5):  # the same row every frame: no spread, half a row either way
+        state = t.update(estimate(v_i))
+    a = state.advisory
+    assert a.visibility_low_m == pytest.approx(CAMERA.visibility_from_inflection(v_i + 0.5, V_H).visibility_m)
+    assert a.visibility_high_m == pytest.approx(
+        CAMERA.visibility_from_inflection(v_i - 0.5, V_H).visibility_m
+    )
+    assert a.visibility_low_m < 100.0 < a.visibility_high_m
+    assert a.speed_ms == pytest.approx(safe_speed_ms(a.visibility_low_m, "wet"))
+    for offset in (-2.0, 2.0, -2.0, 2.0):  # frames that disagree by ±2 rows widen it
+        wide = t.update(estimate(v_i + offset)).advisory
+    assert wide.visibility_low_m < a.visibility_low_m and wide.visibility_high_m > a.visibility_high_m
+    low, high = t.visibility_range(0.4, V_H, 0.0)  # within half a row of the horizon: no upper end
+    assert high == math.inf and low == pytest.approx(
+        CAMERA.visibility_from_inflection(V_H + 0.9, V_H).visibility_m
+    )
