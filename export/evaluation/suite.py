@@ -78,7 +78,9 @@ def run_drive(
 
     Per settled frame the shown advisory is scored against the true visibility 3/k: an estimate
     (``visibility_m``), a lower bound (``visibility_at_least_m``: honest when it does not exceed the
-    truth), "no fog" (category none without a bound) or nothing (no estimate yet).
+    truth), "no fog" (category none without a bound) or nothing (no estimate yet). ``range_holds``
+    counts the frames with an estimate whose range (``visibility_low_m``..``visibility_high_m``)
+    holds the truth.
     """
     spec = draw_drive(seed, index, frames)
     drive = SceneDrive(spec, frames)
@@ -88,7 +90,17 @@ def run_drive(
     estimates, counts = (
         [],
         dict.fromkeys(
-            ("estimate", "bound_honest", "bound_over", "no_fog", "fog_class", "nothing", "unsafe"), 0
+            (
+                "estimate",
+                "range_holds",
+                "bound_honest",
+                "bound_over",
+                "no_fog",
+                "fog_class",
+                "nothing",
+                "unsafe",
+            ),
+            0,
         ),
     )
     for i in range(frames):
@@ -101,6 +113,9 @@ def run_drive(
             counts["estimate"] += 1
             estimates.append(record.visibility_m)
             shown = record.visibility_m
+            high = math.inf if record.visibility_high_m is None else record.visibility_high_m
+            low = record.visibility_low_m
+            counts["range_holds"] += low is not None and low <= truth <= high
         elif record.visibility_at_least_m is not None:
             shown = record.visibility_at_least_m
             counts["bound_honest" if shown <= truth else "bound_over"] += 1
@@ -191,6 +206,11 @@ def summarise(drives: list[dict]) -> dict:
             "median_error": _quantile(signed, 0.5),
             "unsafe": sum(d["unsafe"] for d in group) / frames if frames else None,
             "coverage": covered / frames if frames else None,
+            "range_holds": (
+                sum(d["range_holds"] for d in group) / estimated
+                if (estimated := sum(d["estimate"] for d in group))
+                else None
+            ),
         }
 
     fog = [d for d in drives if not d["clear"]]
@@ -226,7 +246,7 @@ def _pct(value: float | None, signed: bool = False) -> str:
 
 
 def print_summary(summary: dict) -> None:
-    heads = ("drives", "est.", "med|e|", "p90|e|", "med e", "unsafe", "cover")
+    heads = ("drives", "est.", "med|e|", "p90|e|", "med e", "unsafe", "cover", "range")
     line = "  {:<16}" + " {:>7}" * len(heads)
     print(line.format("bin (m)", *heads))
 
@@ -241,6 +261,7 @@ def print_summary(summary: dict) -> None:
                 _pct(s["median_error"], True),
                 _pct(s["unsafe"]),
                 _pct(s["coverage"]),
+                _pct(s["range_holds"]),
             )
         )
 

@@ -50,7 +50,9 @@ def test_bins_are_nearest_in_log_distance():
     assert distance_bin(130.0) == 150.0 and distance_bin(260.0) == 300.0 and distance_bin(math.inf) is None
 
 
-def _drive(true_m, error, frames=10, estimate=10, bound_honest=0, unsafe=0, clear=False, fog_class=0):
+def _drive(
+    true_m, error, frames=10, estimate=10, bound_honest=0, unsafe=0, clear=False, fog_class=0, range_holds=0
+):
     return {
         "clear": clear,
         "true_m": None if clear else true_m,
@@ -60,6 +62,7 @@ def _drive(true_m, error, frames=10, estimate=10, bound_honest=0, unsafe=0, clea
         "relative_error": error,
         "frames": frames,
         "estimate": estimate,
+        "range_holds": range_holds,
         "bound_honest": bound_honest,
         "unsafe": unsafe,
         "no_fog": frames - fog_class if clear else 0,
@@ -69,8 +72,8 @@ def _drive(true_m, error, frames=10, estimate=10, bound_honest=0, unsafe=0, clea
 
 def test_the_scores_of_hand_made_drives():
     drives = [
-        _drive(50.0, -0.02),
-        _drive(52.0, 0.10, unsafe=2),
+        _drive(50.0, -0.02, range_holds=10),
+        _drive(52.0, 0.10, unsafe=2, range_holds=5),
         _drive(48.0, None, estimate=0, bound_honest=4),
         _drive(math.inf, None, clear=True, fog_class=1, estimate=0),
     ]
@@ -79,6 +82,7 @@ def test_the_scores_of_hand_made_drives():
     assert b["drives"] == 3 and b["with_estimate"] == 2
     assert b["median_abs_error"] == pytest.approx(0.06) and b["p90_abs_error"] == pytest.approx(0.092)
     assert b["unsafe"] == pytest.approx(2 / 30) and b["coverage"] == pytest.approx(24 / 30)
+    assert b["range_holds"] == pytest.approx(15 / 20)  # of the frames with an estimate
     assert s["clear"] == {"drives": 1, "no_fog": 0.9, "false_alarm": 0.1}
     verdicts = {target: met for target, met, _ in suite_targets(s)}
     assert verdicts["50 m: median |e| <= 5 %, p90 <= 15 %"] is False

@@ -34,6 +34,8 @@ EXACT = ("frame", "t", "status", "reason", "note", "fog", "category", "dropped",
 TOLERANCES = {  # field: (relative, absolute)
     "visibility_m": (1e-3, 0.0),
     "visibility_at_least_m": (1e-3, 0.0),
+    "visibility_low_m": (1e-3, 0.0),
+    "visibility_high_m": (1e-3, 0.0),
     "speed_ms": (1e-3, 0.0),
     "speed_kmh": (1e-3, 0.0),
     "braking_distance_m": (1e-3, 0.0),
