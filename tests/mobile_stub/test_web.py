@@ -365,9 +365,10 @@ def test_page_runs_on_the_fake_camera(tmp_path, drive_folder, site, browser):
     assert len(run.records) == 4 and all(r["status"] == "ok" for r in run.records)
     last = run.records[-1]
     assert last["fog"] is True and fog_category(3.0 / last["k"]).value in {"moderate", "dense"}
-    # The advisory steps down to the fog once every frame of 0.5 s of the camera's time showed it.
+    # The advisory steps down to the fog once every frame of 0.5 s of the camera's time showed it; before,
+    # nothing is shown as measured ("unknown").
     onset = next(r["t"] for r in run.records if r["fog"])
-    assert last["category"] in ({"none"} if last["t"] - onset < 0.5 else {"moderate", "dense"})
+    assert last["category"] in ({"unknown"} if last["t"] - onset < 0.5 else {"moderate", "dense"})
 
 
 CHECK_MODEL = """
