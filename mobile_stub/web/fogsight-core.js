@@ -21,7 +21,8 @@ const FOG_CLASS_BOUNDS = [
   [50.0, "dense"],
   [0.0, "very_dense"],
 ];
-const DENSITY = ["none", "low", "moderate", "dense", "very_dense"];
+// "unknown" (nothing measured) ranks above "no fog" (runtime/temporal.py _DENSITY).
+const DENSITY = ["unknown", "none", "low", "moderate", "dense", "very_dense"];
 
 export const horizonRow = (cy, focalPx, pitchRad) => cy - focalPx * Math.tan(pitchRad);
 export const lam = (focalPx, mountHeightM, pitchRad) => (focalPx * mountHeightM) / Math.cos(pitchRad);
@@ -58,13 +59,15 @@ export const brakingTimeS = (v, f, g = G) => v / (g * f);
 
 // -- runtime/camera.py (the geometry the tracker uses) ----------------------------------------------
 
-export const CAMERA_KEYS = ["width", "height", "focal_px", "cx", "cy", "mount_height_m", "pitch_deg"];
+export const CAMERA_KEYS = ["width", "height", "focal_px", "cx", "cy", "mount_height_m", "pitch_deg", "tone_gamma"];
+const CAMERA_OPTIONAL = { tone_gamma: 1.0 }; // keys camera.toml may leave out, with their default
 
 /** The camera's values checked as runtime/camera.py checks them; throws an Error with the key. */
 export function checkCamera(table) {
   const camera = {};
   for (const key of CAMERA_KEYS) {
-    const value = table[key];
+    const given = table[key];
+    const value = (given === undefined || given === "") && key in CAMERA_OPTIONAL ? CAMERA_OPTIONAL[key] : given;
     if (value === undefined || value === null || value === "") throw new Error(`[camera] is missing the key '${key}'`);
     const number = Number(value);
     if (!Number.isFinite(number)) throw new Error(`[camera] ${key} must be a number (got ${value})`);
@@ -78,6 +81,7 @@ export function checkCamera(table) {
   if (!(camera.cy >= 0 && camera.cy <= camera.height)) throw new Error(`[camera] cy must lie inside the frame`);
   if (!(camera.mount_height_m > 0 && camera.mount_height_m <= 10)) throw new Error(`[camera] mount_height_m must be in (0, 10] m`);
   if (Math.abs(camera.pitch_deg) > 30) throw new Error(`[camera] pitch_deg must be within ±30 degrees`);
+  if (!(camera.tone_gamma >= 0.5 && camera.tone_gamma <= 3.5)) throw new Error(`[camera] tone_gamma must be in [0.5, 3.5]`);
   return camera;
 }
 
@@ -91,8 +95,10 @@ export const MIN_SEPARATION_PX = 3.0;
 export const resolvableVisibilityM = (camera, vH, minSeparationPx = MIN_SEPARATION_PX) =>
   visibilityFromSeparation(minSeparationPx, lamAt(camera, vH));
 
-function advisory(category, visibilityM, speedMs, brakingM, brakingS, atLeastM, friction) {
+function advisory(category, visibilityM, speedMs, brakingM, brakingS, atLeastM, friction, lowM = null, highM = null) {
   return {
+    visibility_low_m: lowM,
+    visibility_high_m: highM,
     category,
     visibility_m: visibilityM,
     speed_ms: speedMs,
@@ -104,22 +110,26 @@ function advisory(category, visibilityM, speedMs, brakingM, brakingS, atLeastM, 
   };
 }
 
-/** advise(): the fog class and maximum safe speed for a visibility (null: not measurable). */
-export function advise(visibilityM, { friction = "wet", reactionS = REACTION_S, resolvableM = null, g = G } = {}) {
+/** advise(): the fog class and maximum safe speed for a visibility (null: not measurable);
+ * measured false: nothing was measured, class "unknown" without a bound or a speed. */
+export function advise(visibilityM, { friction = "wet", reactionS = REACTION_S, resolvableM = null, g = G, measured = true, lowM = null, highM = null } = {}) {
   const f = frictionCoefficient(friction);
+  if (!measured) return advisory("unknown", null, null, null, null, null, f);
   if (visibilityM !== null) fogCategory(visibilityM);
   const beyond = visibilityM === null || visibilityM === Infinity;
-  // No fog detected: "no fog", and how far the camera sees.
-  if (resolvableM !== null && beyond) return advisory("none", null, null, null, null, resolvableM, f);
-  // Fog beyond what is resolved: the lower bound, in the class of the bound (the densest it can be).
-  if (resolvableM !== null && visibilityM >= resolvableM) {
-    return advisory(fogCategory(resolvableM), null, null, null, null, resolvableM, f);
+  // No fog detected, or none the camera resolves: "no fog", and how far the camera sees.
+  if (resolvableM !== null && (beyond || visibilityM >= resolvableM)) {
+    return advisory("none", null, null, null, null, resolvableM, f);
   }
   if (beyond) return advisory("none", visibilityM, null, null, null, null, f);
   const category = fogCategory(visibilityM);
-  if (category === "none") return advisory(category, visibilityM, null, null, null, null, f);
-  const v = safeSpeedMs(visibilityM, f, reactionS, g);
-  return advisory(category, visibilityM, v, brakingDistanceM(v, f, g), brakingTimeS(v, f, g), null, f);
+  if (lowM !== null && !(lowM > 0 && lowM <= visibilityM && visibilityM <= (highM === null ? Infinity : highM))) {
+    throw new RangeError(`the range ${lowM}..${highM} m must hold the visibility ${visibilityM} m`);
+  }
+  if (category === "none") return advisory(category, visibilityM, null, null, null, null, f, lowM, highM);
+  // The speed and braking figures are those of the range's lower end.
+  const v = safeSpeedMs(lowM === null ? visibilityM : lowM, f, reactionS, g);
+  return advisory(category, visibilityM, v, brakingDistanceM(v, f, g), brakingTimeS(v, f, g), null, f, lowM, highM);
 }
 
 // -- runtime/temporal.py --------------------------------------------------------------------------
@@ -181,12 +191,19 @@ export class InflectionFilter {
       }
     }
     if (this.validFrames.filter(Boolean).length >= this.minValid) this.established = true;
-    if (!this.values.length || !this.established) return { row: null, validInWindow: this.values.length, ageFrames: this.age };
-    const ordered = [...this.values].sort((a, b) => a - b);
-    const middle = Math.floor(ordered.length / 2);
-    const median = ordered.length % 2 ? ordered[middle] : 0.5 * (ordered[middle - 1] + ordered[middle]);
-    return { row: median, validInWindow: ordered.length, ageFrames: this.age };
+    if (!this.values.length || !this.established) return { row: null, validInWindow: this.values.length, ageFrames: this.age, spread: null };
+    const m = median(this.values);
+    const spread = MAD_TO_SIGMA * median(this.values.map((value) => Math.abs(value - m)));
+    return { row: m, validInWindow: this.values.length, ageFrames: this.age, spread };
   }
+}
+
+export const MAD_TO_SIGMA = 1.4826; // the median absolute deviation of a normal distribution is 0.6745 σ
+
+function median(values) {
+  const ordered = [...values].sort((a, b) => a - b);
+  const middle = Math.floor(ordered.length / 2);
+  return ordered.length % 2 ? ordered[middle] : 0.5 * (ordered[middle - 1] + ordered[middle]);
 }
 
 // Lexicographic comparison of [speed, -density] ranks.
@@ -256,6 +273,14 @@ export class AdvisoryHold {
 // -- runtime/visibility.py ------------------------------------------------------------------------
 
 export const DEFAULT_MIN_VP_LINES = 3.0;
+export const ROW_QUANTUM_PX = 0.5; // v_i and v_h are each found to about half a row
+
+/** says_no_fog(): the frame's own evidence of no fog (an inflection point not below the horizon, or a
+ * road band without one); a frame without a band measured nothing. */
+export function saysNoFog(estimate, height) {
+  if (estimate.valid) return !estimate.fog;
+  return estimate.band_top < height - 1;
+}
 const scalar = (value) => Number(ArrayBuffer.isView(value) || Array.isArray(value) ? value[0] : value);
 const pair = (value) => [Number(value[0]), Number(value[1])];
 
@@ -285,6 +310,9 @@ export class VisibilityTracker {
   constructor(camera, { horizonWindow = 75, inflectionWindow = 15, maxHold = 125, minConsensus = DEFAULT_MIN_VP_LINES, friction = "wet", minValid = 1 } = {}) {
     this.camera = camera;
     this.friction = friction;
+    this.minValid = minValid;
+    this.inflectionWindow = inflectionWindow;
+    this.noFog = []; // whether each of the last inflectionWindow frames said "no fog"
     this.horizon = new HorizonFilter(horizonRow(camera.cy, camera.focal_px, pitchRad(camera)), horizonWindow, minConsensus);
     this.separation = new InflectionFilter(inflectionWindow, maxHold, minValid);
     this.frames = 0;
@@ -299,13 +327,24 @@ export class VisibilityTracker {
     let separation = null;
     if (estimate.v_i !== null) separation = estimate.v_i - (estimate.vp_found ? estimate.v_h : horizon.row);
     const filtered = this.separation.update(separation);
+    this.noFog.push(saysNoFog(estimate, this.camera.height));
+    if (this.noFog.length > this.inflectionWindow) this.noFog.shift();
+    const measured = filtered.row !== null || this.noFog.filter(Boolean).length >= this.minValid;
     const vH = horizon.row;
     const vI = filtered.row === null ? null : vH + filtered.row;
     let k = null;
     let visibility = null;
+    let low = null;
+    let high = null;
     if (vI !== null && vI > vH) {
       k = (2.0 * (vI - vH)) / lamAt(this.camera, vH);
       visibility = visibilityFromExtinction(k);
+      // VisibilityTracker.visibility_range: the separation ± (ROW_QUANTUM_PX + the window's spread).
+      const separation = vI - vH;
+      const delta = ROW_QUANTUM_PX + (filtered.spread ?? 0.0);
+      const at = (row) => visibilityFromExtinction((2.0 * (row - vH)) / lamAt(this.camera, vH));
+      low = at(vH + separation + delta);
+      high = separation <= delta ? Infinity : at(vH + separation - delta);
     }
     const resolvable = resolvableVisibilityM(this.camera, vH);
     return {
@@ -317,7 +356,8 @@ export class VisibilityTracker {
       k_per_m: k,
       visibility_m: visibility,
       resolvable_m: resolvable,
-      advisory: advise(visibility, { friction: this.friction, resolvableM: resolvable }),
+      advisory: advise(visibility, { friction: this.friction, resolvableM: resolvable, measured, lowM: low, highM: high }),
+      measured,
     };
   }
 }
@@ -419,7 +459,7 @@ function jsonNumber(value) {
 }
 
 const RECORD_KEYS = [
-  "frame", "t", "status", "reason", "fog", "category", "visibility_m", "visibility_at_least_m", "speed_ms",
+  "frame", "t", "status", "reason", "fog", "category", "visibility_m", "visibility_at_least_m", "visibility_low_m", "visibility_high_m", "speed_ms",
   "speed_kmh", "braking_distance_m", "braking_time_s", "horizon_row", "inflection_row", "k", "consensus", "fade", "latency_ms",
   "dropped", "note",
 ];
@@ -437,8 +477,8 @@ export class FogLogic {
       friction,
       minValid: minValid === null ? Math.max(1, roundHalfEven(0.12 * fps)) : minValid,
     });
-    // Before the first usable frame nothing is known: no class, no limit (the records say why).
-    this.shown = advise(null, { friction });
+    // Before the first usable frame nothing is known: class "unknown", no limit (the records say why).
+    this.shown = advise(null, { friction, measured: false });
     this.hold = new AdvisoryHold(holdS, { confirmS, initial: this.shown });
     this.last = null;
   }
@@ -478,6 +518,8 @@ export class FogLogic {
       category: shown.category,
       visibility_m: shown.visibility_m,
       visibility_at_least_m: shown.visibility_at_least_m,
+      visibility_low_m: shown.visibility_low_m,
+      visibility_high_m: shown.visibility_high_m,
       speed_ms: shown.speed_ms,
       speed_kmh: shown.speed_kmh,
       braking_distance_m: shown.braking_distance_m,
@@ -502,13 +544,11 @@ export const displaySpeedKmh = (speedMs) => Math.floor((speedMs * 3.6) / 5) * 5;
 
 /** The advisory line of a record (mobile_stub/overlay.py advisory_text). */
 export function advisoryText(record) {
+  if (record.category === "unknown") return "no estimate | no speed advice"; // neither fog nor "no fog"
   let parts = [record.category === "none" ? "no fog" : `${record.category.replace("_", " ")} fog`];
   if (record.visibility_m !== null) parts.push(`visibility ${pyFixed(record.visibility_m, 0)} m`);
-  else if (record.visibility_at_least_m !== null && record.category === "none") {
+  else if (record.visibility_at_least_m !== null) {
     parts.push(`visibility > ${pyFixed(record.visibility_at_least_m, 0)} m`); // no fog: how far it sees
-  } else if (record.visibility_at_least_m !== null) {
-    // Fog beyond what the camera resolves: the class is the densest the fog can be.
-    parts = [`visibility > ${pyFixed(record.visibility_at_least_m, 0)} m (at most ${parts[0]})`];
   }
   parts.push(record.speed_ms !== null ? `max ${displaySpeedKmh(record.speed_ms)} km/h` : "no fog speed limit");
   return parts.join(" | ");

@@ -129,8 +129,8 @@ def test_advise_beyond_the_resolvable_distance_gives_a_lower_bound_and_no_limit(
         assert a.visibility_m is None and a.visibility_at_least_m == limit
         assert a.speed_ms is None and a.speed_kmh is None and not a.limited
         assert a.braking_distance_m is None and a.braking_time_s is None
-        # Detected fog beyond ~514 m: at most low fog; no fog detected (None, inf): "no fog".
-        assert a.category == ("none" if visibility in (math.inf, None) else "low")
+        # Detected fog beyond ~514 m, or none detected (None, inf): "no fog" with the bound.
+        assert a.category == "none"
     a = advise(120.0, resolvable_m=limit)
     assert a.visibility_m == 120.0 and a.visibility_at_least_m is None and a.limited
     assert a.category == "moderate"
@@ -148,3 +148,13 @@ def test_advisory_is_typed_si():
     assert a.category == "dense" and a.visibility_m == 50.0
     assert a.speed_kmh == pytest.approx(a.speed_ms * 3.6)
     assert a.reaction_s == 5.0 and a.friction == 0.35
+
+
+def test_the_speed_is_the_lower_end_of_the_range():
+    a = advise(100.0, low_m=80.0, high_m=130.0)
+    assert a.category == "moderate" and a.visibility_m == 100.0  # the class is the estimate's
+    assert a.visibility_low_m == 80.0 and a.visibility_high_m == 130.0
+    assert a.speed_ms == pytest.approx(safe_speed_ms(80.0, "wet")) and a.speed_ms < advise(100.0).speed_ms
+    assert advise(100.0, low_m=80.0, high_m=math.inf).visibility_high_m == math.inf
+    with pytest.raises(ValueError):
+        advise(100.0, low_m=120.0, high_m=130.0)  # a range that does not hold the estimate

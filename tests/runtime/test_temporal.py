@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
 
-from fogsight.runtime.advisory import advise
+from fogsight.runtime.advisory import FogCategory, advise
 from fogsight.runtime.temporal import AdvisoryHold, HorizonFilter, InflectionFilter
 
 
@@ -148,8 +149,9 @@ def test_the_limit_is_lifted_only_after_the_hold():
 
 def test_with_the_same_speed_the_denser_class_ranks_lower():
     hold = AdvisoryHold(hold_s=1.0, confirm_s=0.0)
-    bound_low = advise(600.0, resolvable_m=500.0)  # fog beyond what is resolved: at most low, no limit
-    assert bound_low.category.value == "low" and bound_low.speed_ms is None
+    # A fog class without a speed limit (advise gives none today: the ranking holds for any advisory).
+    bound_low = dataclasses.replace(advise(None, resolvable_m=500.0), category=FogCategory.LOW)
+    assert bound_low.speed_ms is None
     hold.update(0.0, CLEAR)
     assert hold.update(0.25, bound_low) is bound_low  # at once
     assert hold.update(0.5, CLEAR) is bound_low
@@ -219,3 +221,19 @@ def test_confirmation_counts_time_so_dropped_frames_do_not_stretch_it():
 
 def test_without_an_initial_advisory_the_first_frame_is_shown():
     assert AdvisoryHold(confirm_s=0.5).update(0.0, DENSE) is DENSE
+
+
+def test_no_fog_after_unknown_needs_confirmation_and_unknown_after_no_fog_the_hold():
+    unknown = advise(None, measured=False)
+    hold = AdvisoryHold(hold_s=1.0, confirm_s=0.5, initial=unknown)
+    shown = [hold.update(i * STEP, a).category.value for i, a in enumerate([CLEAR] * 4 + [unknown] * 6)]
+    # "no fog" once 0.5 s of frames said so; back to "unknown" once 1 s of frames measured nothing.
+    assert shown == ["unknown"] * 2 + ["none"] * 6 + ["unknown"] * 2
+
+
+def test_the_inflection_window_states_its_spread():
+    f = InflectionFilter(window=5)
+    for row in (10.0, 11.0, 12.0, 14.0, 30.0):  # median 12, absolute deviations 2 1 0 2 18: MAD 2
+        state = f.update(row)
+    assert state.row == 12.0 and state.spread == pytest.approx(1.4826 * 2.0)
+    assert InflectionFilter().update(None).spread is None
