@@ -37,7 +37,9 @@ class Hyper(NamedTuple):
     seed_half_width: float = 0.1  # of the frame width, either side of the principal point
     seed_rows: int = 4  # bottom rows averaged into the seed's grey level
     seed_tolerance: float = 200.0  # grey levels from the seed
-    step_tolerance: float = 12.0  # grey levels from the pixel below; also the steepest fog edge let through
+    # grey levels per pixel: the most smoothed step to the pixel below (|gy|); also the steepest fog
+    # edge let through
+    step_tolerance: float = 12.0
     block_slope: float = 10.0  # grey levels per pixel: weaker edges (road texture, noise) do not block
     band_slack: int = 2  # rows a band column may stop short of the region's top
     band_width: int = 32  # most central band columns of the per-row median
@@ -133,7 +135,9 @@ def estimate_visibility(
         lambda grey: canny_deriche(
             grey, h.deriche_alpha, t(h.canny_low), t(h.canny_high), h.hysteresis_rounds
         ),
-        lambda edges: blocking_edges(edges, t(h.step_tolerance), t(h.block_slope)),
+        lambda edges: blocking_edges(
+            edges, t(h.step_tolerance), t(h.block_slope), step_tolerance=t(h.step_tolerance)
+        ),
     )
     diagonal = (torch.zeros((), device=frame.device) + height * height + width * width).sqrt()
     silent = silent_normals(h.min_line_angle_deg, h.vote_spread, h.theta_bins)
@@ -155,7 +159,6 @@ def estimate_visibility(
         seed_half_width,
         h.seed_rows,
         t(h.seed_tolerance),
-        t(h.step_tolerance),
     )
     # The band of the grown region is the band of its conditions (see `widest_band`): no growing.
     band = widest_band(conditions, h.band_slack)

@@ -22,10 +22,14 @@ class Band(NamedTuple):
 
 
 def blocking_edges(
-    edges: Edges, fog_slope: torch.Tensor, block_slope: torch.Tensor | None = None
+    edges: Edges,
+    fog_slope: torch.Tensor,
+    block_slope: torch.Tensor | None = None,
+    step_tolerance: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """The edge pixels that stop the region growing: all but the gentle brightening of the fog itself
-    and, with ``block_slope``, the weak edges of the road's own texture.
+    and, with ``block_slope``, the weak edges of the road's own texture; with ``step_tolerance``, also
+    every pixel whose smoothed vertical derivative |gy| reaches it (the step to the pixel below).
 
     In light fog the road's luminance rises towards the horizon by up to about 0.54·(A∞ − R)/(v_i − v_h)
     grey levels per row (the slope at the inflection point), more than Canny's high threshold once
@@ -41,10 +45,17 @@ def blocking_edges(
     README "Visibility on roads it was not tuned on": the band stopped 4–9 m ahead of the camera on a
     third of the fog frames). Markings, vehicles and the clear horizon are far steeper.
 
+    ``step_tolerance`` is the growth's "similar to the pixel below" measured on Deriche's smoothed
+    derivative instead of on the raw levels (`growth_conditions` without its own step test): a raw
+    row-to-row difference of sensor noise, JPEG and grain exceeds 12 grey levels on a share p of the
+    road's pixels, and a column survives its n rows with probability (1 − p)^n. On the 960/1280-px
+    drives of the suite (n 330–530 rows, p 1.6–9 %) no column reached the horizon in fog (README
+    "Visibility on roads it was not tuned on").
+
     Args:
         edges: Edges of the frame (its `vertical` sector is reused when present);
         fog_slope: () grey levels per pixel; block_slope: () grey levels per pixel, or None (every
-            edge blocks).
+            edge blocks); step_tolerance: () grey levels per pixel, or None (no step test here).
     Returns:
         (H, W) bool, True where an edge pixel blocks.
     """
@@ -55,6 +66,8 @@ def blocking_edges(
     blocking = (edges.edges > 0.5) & ~fog_like
     if block_slope is not None:
         blocking = blocking & (edges.squared_magnitude >= block_slope * block_slope)
+    if step_tolerance is not None:
+        blocking = blocking | (edges.gy.abs() >= step_tolerance)
     return blocking
 
 
@@ -65,7 +78,7 @@ def growth_conditions(
     seed_half_width: torch.Tensor,
     seed_rows: int,
     seed_tolerance: torch.Tensor,
-    step_tolerance: torch.Tensor,
+    step_tolerance: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Where a pixel may join the region (when one of the 3 pixels below it is in the region).
 
@@ -73,7 +86,8 @@ def growth_conditions(
     |I(v, u) − I(v + 1, u)| < step_tolerance (similar to the pixel below). The seed is the bottom of
     the road: the columns |u − seed_u| ≤ seed_half_width of the last row, whose conditions are kept
     only there (the row below the frame counts as inside the region); I_seed is the mean grey level
-    of the seed columns over the last seed_rows rows.
+    of the seed columns over the last seed_rows rows. Without ``step_tolerance`` the step test is left
+    out (the graph measures it on the smoothed derivative: `blocking_edges`).
 
     Args:
         grey: (H, W) grey levels; blocking: (H, W) bool, the edge pixels that block (`blocking_edges`).
@@ -90,8 +104,10 @@ def growth_conditions(
     last = rows == height - 1  # (H, 1)
     # I(v + 1) − I(v) from one Pad (the row below the frame reads 0): the last row's step test is
     # replaced by True (it compares with itself), the same as a replicated last row.
-    step = _shifted(grey, 1, 0) - grey
-    similar = ((step.abs() < step_tolerance) | last) & ((grey - seed).abs() < seed_tolerance)
+    similar = (grey - seed).abs() < seed_tolerance
+    if step_tolerance is not None:
+        step = _shifted(grey, 1, 0) - grey
+        similar = similar & ((step.abs() < step_tolerance) | last)
     start = ~last | (window > 0.5).reshape(1, -1)  # the seed columns on the last row
     # Boolean masks (cheaper than float products over the frame), one cast at the end.
     return (similar & start & ~blocking).to(grey.dtype)

@@ -327,6 +327,32 @@ def test_growth_conditions_seed_window_edges_and_steps():
     assert float(far[3, 5]) == 0.0 and float(far[4, 5]) == 1.0  # 40 levels from the seed
 
 
+def test_smoothed_step_blocks_where_pixel_noise_does_not():
+    """The step to the pixel below is measured on Deriche's smoothed derivative (`blocking_edges` with
+    step_tolerance): pixel noise whose raw row-to-row differences exceed 12 grey levels on a sixteenth of
+    the pixels leaves a 300-row column standing, a 40-level step across the road still blocks it."""
+    rng = np.random.default_rng(0)
+    grey = torch.from_numpy(100.0 + rng.uniform(-8.0, 8.0, (300, 40)).astype(np.float32))
+    grey[150:] += 40.0  # darker above: a step of 40 grey levels at row 150
+    raw = (grey[1:] - grey[:-1]).abs()
+    assert 0.05 < float((raw[:149] >= 12.0).float().mean()) < 0.08  # 1/16 in theory
+    edges = V.canny_deriche(grey, 2.0, t(2.0), t(5.0), 4)
+    blocking = V.blocking_edges(edges, t(12.0), t(10.0), step_tolerance=t(12.0))
+    assert bool(blocking[145:155].all(dim=0).any()) is False  # not every row, but
+    assert bool(blocking[145:155].any(dim=0).all())  # every column is blocked at the step
+    above, below = blocking[10:140], blocking[160:290]  # the noise: almost nothing blocks
+    assert float(above.float().mean()) < 0.01 and float(below.float().mean()) < 0.01
+
+    def bottom_run_top(conditions):  # per column, the first row of its run up from the last row
+        rows = torch.arange(1, conditions.shape[0] + 1).reshape(-1, 1).float()
+        return ((1.0 - conditions) * rows).amax(dim=0)
+
+    plain = V.growth_conditions(grey, blocking, t(20.0), t(19.0), 4, t(200.0))
+    assert float(bottom_run_top(plain).min()) < 160  # no raw step test: columns climb to the step
+    raw_test = V.growth_conditions(grey, blocking, t(20.0), t(19.0), 4, t(200.0), t(12.0))
+    assert float(bottom_run_top(raw_test).min()) > 200  # the raw test: (15/16)^n, none gets far
+
+
 def test_widest_band_crosses_the_region():
     region = torch.zeros(30, 40)
     region[:, 5:9] = 1.0  # 4 columns from the top row to the bottom
