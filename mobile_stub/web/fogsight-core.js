@@ -553,3 +553,45 @@ export function advisoryText(record) {
   parts.push(record.speed_ms !== null ? `max ${displaySpeedKmh(record.speed_ms)} km/h` : "no fog speed limit");
   return parts.join(" | ");
 }
+
+// -- the dehazed view's guard (runtime/view_guard.py) ---------------------------------------------
+
+export const MIN_ROAD_LUMA_RATIO = 0.8;
+const LUMA = [0.299, 0.587, 0.114];
+
+/** road_region(): rows [top, bottom) and columns [left, right) of the road — the graph's band (its
+ * columns, from its top row down) when it has one, else the bottom third of the frame. */
+export function roadRegion(height, width, band, bandTop) {
+  const [left, right] = band;
+  if (bandTop >= 0 && bandTop < height - 1 && left >= 0 && left < right && right <= width) {
+    return { top: bandTop, bottom: height, left, right };
+  }
+  return { top: Math.floor((2 * height) / 3), bottom: height, left: 0, right: width };
+}
+
+function meanLuma(rgb, width, region) {
+  const sums = [0, 0, 0];
+  for (let row = region.top; row < region.bottom; row++) {
+    for (let i = (row * width + region.left) * 3, end = (row * width + region.right) * 3; i < end; i += 3) {
+      sums[0] += rgb[i];
+      sums[1] += rgb[i + 1];
+      sums[2] += rgb[i + 2];
+    }
+  }
+  const count = (region.bottom - region.top) * (region.right - region.left);
+  return (sums[0] / count) * LUMA[0] + (sums[1] / count) * LUMA[1] + (sums[2] / count) * LUMA[2];
+}
+
+/** keep_road_bright(): the view to show (RGB levels) and the share α of the restoration in it: where
+ * the restored road's mean luma is under `ratio` × the frame's, α·restored + (1 − α)·frame with the
+ * largest α that keeps the ratio; otherwise the restoration as it is (α = 1). */
+export function keepRoadBright(frame, restored, width, region, ratio = MIN_ROAD_LUMA_RATIO) {
+  const before = meanLuma(frame, width, region);
+  const after = meanLuma(restored, width, region);
+  const floor = Math.min(ratio * before + 0.5, before);
+  if (after >= floor) return { view: restored, alpha: 1.0 };
+  const alpha = (before - floor) / (before - after);
+  const view = new Uint8Array(restored.length); // a Uint8Array clamps; Math.round as OpenCV's rounding
+  for (let i = 0; i < view.length; i++) view[i] = Math.round(alpha * restored[i] + (1.0 - alpha) * frame[i]);
+  return { view, alpha };
+}

@@ -1,7 +1,7 @@
 // The page's Web Worker: the exported graphs in onnxruntime-web (WebAssembly) and the temporal logic
 // of fogsight-core.js, one record per frame in the schema of `fogsight run --jsonl`.
 import * as ort from "./ort/ort.wasm.min.mjs";
-import { FogLogic, DEFAULT_MIN_VP_LINES } from "./fogsight-core.js";
+import { FogLogic, DEFAULT_MIN_VP_LINES, keepRoadBright, roadRegion } from "./fogsight-core.js";
 import { checkModel } from "./onnx-metadata.js";
 
 // The outputs the temporal logic reads (runtime/spec.py VISIBILITY declares them, and more).
@@ -111,17 +111,20 @@ async function frame(message) {
   timing.visibility_ms = performance.now() - t0;
   const values = Object.fromEntries(OUTPUTS.map((name) => [name, outputs[name].data]));
   const { record, tracked } = logic.process(message.index, message.t, values, options);
+  const estimate = tracked.frame;
   let dehazed = null;
   if (state.dehaze) {
     t0 = performance.now();
     const frameInput = state.dehaze.metadata.inputs[0].name;
     const restored = await state.dehaze.session.run({ [frameInput]: frameTensor, ...state.dehaze.feed }, ["restored"]);
-    const levels = restored.restored.data; // RGB: the page makes the RGBA it draws
+    // The view is never darker than the scene on the road (runtime/view_guard.py); RGB: the page makes
+    // the RGBA it draws.
+    const region = roadRegion(camera.height, camera.width, estimate.band, estimate.band_top);
+    const levels = keepRoadBright(rgb, restored.restored.data, camera.width, region).view;
     dehazed = levels.byteLength === levels.buffer.byteLength ? levels.buffer : levels.slice().buffer;
     timing.dehaze_ms = performance.now() - t0;
   }
   timing.worker_ms = performance.now() - received;
-  const estimate = tracked.frame;
   const overlay = { band: estimate.band, band_top: estimate.band_top, vanishing_point: estimate.vanishing_point, vp_found: estimate.vp_found };
   return { type: "result", record, overlay, dehazed, timing };
 }

@@ -404,3 +404,76 @@ def test_worker_reads_the_metadata_from_the_model_bytes(tmp_path, visibility_mod
     junk = tmp_path / "junk.onnx"
     junk.write_bytes(b"\xff" * 64)
     assert check(junk, "visibility").startswith("m is not an ONNX model")
+
+
+VIEW_GUARD = """
+import { readFileSync } from "node:fs";
+import { keepRoadBright, roadRegion } from "%s";
+const [path] = process.argv.slice(1);
+const cases = JSON.parse(readFileSync(path, "utf8"));
+const out = cases.map((c) => {
+  const frame = new Uint8Array(readFileSync(c.frame));
+  const restored = new Uint8Array(readFileSync(c.restored));
+  const region = roadRegion(c.height, c.width, c.band, c.band_top);
+  const { view, alpha } = keepRoadBright(frame, restored, c.width, region);
+  return { region, alpha, view: Buffer.from(view).toString("base64") };
+});
+console.log(JSON.stringify(out));
+"""
+
+
+@pytest.mark.skipif(NODE is None, reason="Node.js is not installed (node runs the page's JS module)")
+def test_page_view_guard_matches_the_runtime(tmp_path):
+    import base64
+
+    from fogsight.runtime.view_guard import MIN_ROAD_LUMA_RATIO, _mean_luma, keep_road_bright, road_region
+
+    rng = np.random.default_rng(11)
+    height, width = 48, 64
+    frame = rng.integers(90, 200, (height, width, 3), dtype=np.uint8)
+    dark = (frame // 3).astype(np.uint8)  # a restoration far darker than the scene: blended
+    bright = np.clip(frame.astype(int) + 10, 0, 255).astype(np.uint8)  # shown as it is
+    cases = []
+    for name, restored, band, top in (
+        ("dark-band", dark, (20, 44), 10),
+        ("dark-no-band", dark, (0, 0), height - 1),
+        ("bright", bright, (20, 44), 10),
+    ):
+        (tmp_path / f"{name}.f").write_bytes(frame.tobytes())
+        (tmp_path / f"{name}.r").write_bytes(restored.tobytes())
+        cases.append(
+            dict(
+                name=name,
+                frame=str(tmp_path / f"{name}.f"),
+                restored=str(tmp_path / f"{name}.r"),
+                height=height,
+                width=width,
+                band=list(band),
+                band_top=top,
+                restored_array=restored,
+            )
+        )
+    spec = tmp_path / "cases.json"
+    spec.write_text(json.dumps([{k: v for k, v in c.items() if k != "restored_array"} for c in cases]))
+    script = VIEW_GUARD % (web.WEB_DIR / "fogsight-core.js").as_uri()
+    done = subprocess.run(
+        [NODE, "--input-type=module", "-e", script, str(spec)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    )
+    for case, js in zip(cases, json.loads(done.stdout), strict=True):
+        rows, cols = road_region(height, width, tuple(case["band"]), case["band_top"])
+        assert js["region"] == dict(top=rows.start, bottom=rows.stop, left=cols.start, right=cols.stop)
+        view, alpha = keep_road_bright(frame, case["restored_array"], (rows, cols))
+        assert js["alpha"] == pytest.approx(alpha, rel=1e-12, abs=1e-12)
+        page = np.frombuffer(base64.b64decode(js["view"]), np.uint8).reshape(height, width, 3)
+        # OpenCV's blend rounds in float32: a level apart at most, where a product falls on a half.
+        assert np.abs(page.astype(int) - view.astype(int)).max() <= 1
+        assert np.mean(page == view) > 0.99
+        if case["name"].startswith("dark"):
+            assert alpha < 1.0
+            assert _mean_luma(page[rows, cols]) >= MIN_ROAD_LUMA_RATIO * _mean_luma(frame[rows, cols])
+        else:
+            assert alpha == 1.0 and np.array_equal(page, case["restored_array"])
