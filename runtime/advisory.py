@@ -104,9 +104,8 @@ def advise(
     v_i > v_h): class "none" ("no fog"). With ``resolvable_m`` (see ``resolvable_visibility_m``) the
     record still says how far the camera resolves (``visibility_at_least_m = resolvable_m``); a
     detected fog whose visibility is at or beyond it is "no fog" with that lower bound too: "low fog"
-    only when an estimate says so (issue 10; it used to be the class of the bound, and a clear day
-    whose road meets the sky in a step read "low fog, visibility > 514 m"). Class "none" has no
-    speed limit.
+    only when an estimate says so (a clear day whose road meets the sky in a step must not read "low
+    fog"). Class "none" has no speed limit.
 
     ``low_m`` and ``high_m`` are the estimate's range (m, ``low_m ≤ visibility_m ≤ high_m``): the
     class is the estimate's, the speed and braking figures are those of ``low_m`` (the driver stops

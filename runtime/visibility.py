@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .advisory import Advisory, advise, resolvable_visibility_m
+from .advisory import Advisory, FogCategory, advise, resolvable_visibility_m
 from .camera import Camera
 from .errors import FogsightError
 from .session import open_session
@@ -194,7 +194,11 @@ class TrackedVisibility:
     visibility_m: float | None
     resolvable_m: float
     advisory: Advisory
-    measured: bool = True  # an estimate, or frames that say "no fog"; False: class "unknown"
+
+    @property
+    def measured(self) -> bool:
+        """An estimate, or frames that say "no fog"; False: class "unknown" (nothing measured)."""
+        return self.advisory.category is not FogCategory.UNKNOWN
 
     @property
     def visibility_at_least_m(self) -> float | None:
@@ -300,5 +304,4 @@ class VisibilityTracker:
             visibility_m=visibility,
             resolvable_m=resolvable,
             advisory=advisory,
-            measured=measured,
         )
