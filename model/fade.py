@@ -68,6 +68,8 @@ from torch import Tensor, nn
 
 from fogsight.runtime.physics import BT601
 
+from .dehaze.equations import channel_min
+
 __all__ = [
     "CHUNK_PIXELS",
     "FEATURE_NAMES",
@@ -476,13 +478,17 @@ def fade_features(
     sigma = torch.sqrt(torch.where(constant, 1.0, variance))
     mscn = offset / (sigma + 1.0)
     cv = sigma / torch.where(constant, 1.0, grey - offset)  # μ > 0 in a window that is not constant
-    # The three tables as the rows of one (256, 3) table, read with a single index_select of the flat grey
-    # levels (advanced indexing of each (256,) table costs about four times as much).
-    table = torch.stack([constant_windows.sigma, constant_windows.mscn, constant_windows.cv], dim=1).to(dtype)
-    looked_up = table.index_select(0, grey_rounded.reshape(-1).to(torch.int64)).reshape(*grey.shape, 3)
-    sigma = torch.where(constant, looked_up[..., 0], sigma)
-    mscn = torch.where(constant, looked_up[..., 1], mscn)
-    cv = torch.where(constant, looked_up[..., 2], cv)
+    # Each (256,) table read by `gather` at the flat grey levels: exported as GatherElements, a typed
+    # loop in onnxruntime, where Gather (index_select or indexing) copies each element with its own memcpy
+    # (about 12× the time on a 640×480 frame).
+    levels_index = grey_rounded.reshape(-1).to(torch.int64)
+
+    def looked_up(table: Tensor) -> Tensor:
+        return table.to(dtype).gather(0, levels_index).reshape(grey.shape)
+
+    sigma = torch.where(constant, looked_up(constant_windows.sigma), sigma)
+    mscn = torch.where(constant, looked_up(constant_windows.mscn), mscn)
+    cv = torch.where(constant, looked_up(constant_windows.cv), cv)
 
     product = mscn * torch.roll(mscn, 1, dims=-2)  # row 0 pairs with the last row, as in pyfade
     mscn_variance = _block_variance(mscn)
@@ -493,8 +499,10 @@ def fade_features(
     contrast = _block_mean(_contrast_energy(opponent))
     entropy = _block_entropy(grey_rounded)
 
-    high = levels.amax(dim=1, keepdim=True)
-    low = levels.amin(dim=1, keepdim=True)
+    # Element-wise over the three planes (onnxruntime's ReduceMax/ReduceMin over the channel axis cost
+    # about three times as much).
+    high = torch.maximum(torch.maximum(levels[:, 0:1], levels[:, 1:2]), levels[:, 2:3])
+    low = channel_min(levels)
     saturation = torch.where(high > 0, (high - low) / torch.where(high > 0, high, 1.0), 0.0)
 
     # Colourfulness from the yellow-blue and red-green channels (exact: halves and integers).
