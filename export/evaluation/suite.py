@@ -34,7 +34,7 @@ from fogsight.runtime.physics import koschmieder
 from fogsight.runtime.pipeline import FogPipeline
 from fogsight.runtime.visibility import VisibilityEstimator
 
-from .visibility import evaluate_frida, frida_camera
+from .visibility import evaluate_frida, frida_camera, frida_depth_m, read_rgb
 
 SUITE_FRAMES = 30
 # Frames left out of the scores: the tracker's first valid frames (3 at 25 fps) and the advisory's
@@ -342,13 +342,8 @@ def frida_sweep(estimator: VisibilityEstimator, folder: Path) -> dict[float, lis
     clear = sorted((folder / "clear").glob("*.png"))
     out = {d: [] for d in FRIDA_SWEEP_M}
     for path in clear:
-        depth_path = folder / "depth_cm" / path.name.replace("LIma", "Dmap")
-        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        depth = cv2.imread(str(depth_path), cv2.IMREAD_UNCHANGED)
-        if bgr is None or depth is None:
-            raise FogsightError(f"{path}: no readable image or depth map {depth_path.name}")
-        depth_m = np.where(depth >= 65535, np.inf, depth.astype(np.float32) / 100.0)
-        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        rgb = read_rgb(path)
+        depth_m = frida_depth_m(folder / "depth_cm" / path.name.replace("LIma", "Dmap"))
         for d in FRIDA_SWEEP_M:
             out[d].append(estimator(add_fog(rgb, depth_m, 3.0 / d, FRIDA_AIRLIGHT)).d_vis_m)
     return out
@@ -476,7 +471,8 @@ def eval_suite(
         for r in evaluate_frida(estimator, folder):
             print(
                 f"  {r.folder}: {len(r.estimates)} / {r.images} estimates, median "
-                f"{'-' if r.median_m is None else f'{r.median_m:.1f} m'} ({_pct(r.relative_error, True)})"
+                f"{'-' if r.median_m is None else f'{r.median_m:.1f} m'} ({_pct(r.relative_error, True)}; "
+                f"against each image's road fog {_pct(r.road_fog_error, True)})"
             )
     if cityscapes:
         scene = cityscapes_scene(Path(cityscapes))

@@ -211,6 +211,7 @@ class FridaResult:
     folder: str
     images: int
     estimates: list[float]  # the images' d_vis, m (those with an estimate)
+    road_fog_m: list[float | None] = dataclasses.field(default_factory=list)  # per estimate: `road_fog`'s
 
     @property
     def median_m(self) -> float | None:
@@ -221,21 +222,75 @@ class FridaResult:
         median = self.median_m
         return None if median is None else median / FRIDA_VISIBILITY_M - 1.0
 
+    @property
+    def road_fog_error(self) -> float | None:
+        """Median of each estimate against the visibility of its own image's `road_fog`."""
+        errors = [e / r - 1.0 for e, r in zip(self.estimates, self.road_fog_m, strict=True) if r is not None]
+        return statistics.median(errors) if errors else None
+
+
+def road_fog(hazy: np.ndarray, clear: np.ndarray, depth_m: np.ndarray) -> tuple[float, float]:
+    """The homogeneous fog that best explains a hazy image from its clear one and its depth on the
+    lower half (the road and what stands on it, within 300 m): k (1/m) and A∞ (grey levels) of
+    I = C e^(−k d) + A∞ (1 − e^(−k d)) fitted on BT.601 grey levels with a soft-L1 loss (5 levels).
+
+    FRIDA's heterogeneous fogs (K080, M080) are labelled with the visibility of their mean fog,
+    80 m; the road half of their images sees a thinner one, so this is the reference an estimate
+    made on the road can be held to. (H, W, 3) uint8 RGB twice, (H, W) depth in m (inf: sky)."""
+    from scipy.optimize import least_squares
+
+    grey_hazy, grey_clear = (cv2.cvtColor(x, cv2.COLOR_RGB2GRAY).astype(np.float64) for x in (hazy, clear))
+    use = np.isfinite(depth_m) & (depth_m > 0) & (depth_m < 300.0)
+    use[: depth_m.shape[0] // 2] = False
+    i, c, d = grey_hazy[use], grey_clear[use], depth_m[use].astype(np.float64)
+
+    def residual(p: np.ndarray) -> np.ndarray:
+        t = np.exp(-p[0] * d)
+        return i - c * t - p[1] * (1.0 - t)
+
+    fit = least_squares(residual, [0.03, 230.0], loss="soft_l1", f_scale=5.0, bounds=([1e-4, 0], [1.0, 512]))
+    return float(fit.x[0]), float(fit.x[1])
+
+
+def read_rgb(path: Path) -> np.ndarray:
+    """An image file as (H, W, 3) uint8 RGB."""
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise FogsightError(f"{path}: not a readable image")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def frida_depth_m(path: Path) -> np.ndarray:
+    """A FRIDA depth map (16-bit PNG in cm, the sky clipped at 65535) in m, the sky at inf."""
+    depth = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if depth is None:
+        raise FogsightError(f"{path}: not a readable depth map")
+    return np.where(depth >= 65535, np.inf, depth.astype(np.float32) / 100.0)
+
 
 def evaluate_frida(estimator: VisibilityEstimator, folder: str | Path) -> list[FridaResult]:
-    """Per-frame estimates, image by image (different scenes: no temporal filter), per fog folder."""
+    """Per-frame estimates, image by image (different scenes: no temporal filter), per fog folder;
+    with each estimate the visibility of its image's `road_fog` where the clear image and the depth
+    map are there."""
+    folder = Path(folder)
     results = []
     for name in FRIDA_FOLDERS:
-        paths = sorted((Path(folder) / name).glob("*.png"))
-        estimates = []
+        paths = sorted((folder / name).glob("*.png"))
+        estimates, references = [], []
         for path in paths:
-            bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-            if bgr is None:
-                raise FogsightError(f"{path}: not a readable image")
-            estimate = estimator(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
-            if estimate.d_vis_m is not None:
-                estimates.append(estimate.d_vis_m)
-        results.append(FridaResult(name, len(paths), estimates))
+            hazy = read_rgb(path)
+            estimate = estimator(hazy)
+            if estimate.d_vis_m is None:
+                continue
+            estimates.append(estimate.d_vis_m)
+            number = path.stem.split("-")[-1]
+            clear, depth = folder / "clear" / f"LIma-{number}.png", folder / "depth_cm" / f"Dmap-{number}.png"
+            if clear.is_file() and depth.is_file():
+                k, _ = road_fog(hazy, read_rgb(clear), frida_depth_m(depth))
+                references.append(visibility_from_extinction(k))
+            else:
+                references.append(None)
+        results.append(FridaResult(name, len(paths), estimates, references))
     return results
 
 
@@ -246,13 +301,22 @@ def print_frida(results: list[FridaResult], camera: Camera, check: tuple[float, 
     )
     if check is not None:
         print(f"  depth maps (road at the centre column): horizon row {check[1]:.1f}, lambda {check[0]:.1f}")
-    print(f"  per-frame estimates against the true {FRIDA_VISIBILITY_M:g} m")
-    print(f"  {'folder':<10} {'estimates':>9} {'median m':>9} {'error':>7}   all estimates, m")
+    print(
+        f"  per-frame estimates against the labelled {FRIDA_VISIBILITY_M:g} m, and against the fog on each "
+        "image's road half (road_fog: fitted from its clear image and depth map)"
+    )
+    print(
+        f"  {'folder':<10} {'estimates':>9} {'median m':>9} {'error':>7} {'road fog':>9}   all estimates, m"
+    )
     for r in results:
         median = "-" if r.median_m is None else f"{r.median_m:.1f}"
         error = "-" if r.relative_error is None else f"{100 * r.relative_error:+.1f}%"
+        road = "-" if r.road_fog_error is None else f"{100 * r.road_fog_error:+.1f}%"
         values = " ".join(f"{v:.0f}" for v in sorted(r.estimates))
-        print(f"  {r.folder:<10} {len(r.estimates):>4} / {r.images:<2} {median:>9} {error:>7}   {values}")
+        print(
+            f"  {r.folder:<10} {len(r.estimates):>4} / {r.images:<2} {median:>9} {error:>7} {road:>9}"
+            f"   {values}"
+        )
     homogeneous = next((r for r in results if r.folder == "hazy_U080"), None)
     if homogeneous is not None:
         met = homogeneous.relative_error is not None and abs(homogeneous.relative_error) <= FRIDA_TARGET

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 pytest.importorskip("torch")
@@ -13,9 +14,13 @@ from fogsight.export.evaluation.visibility import (
     evaluate_frida,
     frida_camera,
     frida_depth_check,
+    frida_depth_m,
     parse_ks,
+    read_rgb,
+    road_fog,
 )
 from fogsight.runtime.errors import FogsightError
+from fogsight.runtime.physics import koschmieder
 from fogsight.runtime.visibility import VisibilityEstimator
 
 from ..conftest import SHARED
@@ -102,3 +107,30 @@ def test_frida_homogeneous_fog_within_10_percent_of_80_m(frida, visibility_model
     homogeneous = results["hazy_U080"]
     assert homogeneous.images == 18 and len(homogeneous.estimates) >= 5
     assert abs(homogeneous.relative_error) <= 0.10
+
+
+@pytest.mark.parametrize(("k", "airlight"), [(0.0375, 255.0), (0.01, 220.0), (0.1, 240.0)])
+def test_road_fog_recovers_a_homogeneous_fog(k, airlight):
+    rng = np.random.default_rng(int(k * 1000))
+    clear = rng.integers(0, 200, (96, 128, 3)).astype(np.uint8)
+    depth = np.broadcast_to(np.linspace(200.0, 3.0, 96)[:, None], (96, 128)).copy()
+    depth[:10] = np.inf
+    hazy = koschmieder(clear.astype(np.float64), airlight, k, depth[..., None])
+    hazy = np.clip(hazy + rng.normal(0, 1.0, hazy.shape) + 0.5, 0, 255).astype(np.uint8)
+    fitted_k, fitted_airlight = road_fog(hazy, clear, depth)
+    assert fitted_k == pytest.approx(k, rel=0.02)
+    assert fitted_airlight == pytest.approx(airlight, abs=2.0)
+
+
+def test_road_fog_of_fridas_fogs(frida):
+    # The homogeneous fog is the labelled 80 m on every scene; the heterogeneous one is thinner on
+    # the road half than its label (the README's FRIDA paragraph).
+    def visibility(folder: str, number: str) -> float:
+        hazy = read_rgb(frida / folder / f"{folder[-4:]}-{number}.png")
+        clear = read_rgb(frida / "clear" / f"LIma-{number}.png")
+        k, _ = road_fog(hazy, clear, frida_depth_m(frida / "depth_cm" / f"Dmap-{number}.png"))
+        return 3.0 / k
+
+    numbers = ["000001", "000004", "000009", "000015"]
+    assert [visibility("hazy_U080", n) for n in numbers] == pytest.approx([80.0] * 4, rel=0.01)
+    assert min(visibility("hazy_K080", n) for n in numbers) > 110.0
