@@ -1,0 +1,216 @@
+"""Where the suite's low visibility comes from: the horizon's error against the inflection row's.
+
+Not a test; run it to reproduce the decomposition in the README ("Visibility on roads it was not tuned
+on"): `.venv/bin/python -m tests.export.measure_suite_bias [--count 48] [--seed 0] [--workers 2]
+[--jsonl F] [--model M]` (about 6 s a drive on one core).
+
+d = 3/k with k = 2(v_i − v_h)/λ: an estimate too low is a separation v_i − v_h too large. The
+renderer knows the truth per frame (`SceneDrive.horizon_at`: the pitch with its oscillation, the roll,
+the principal point; the true k), hence the flat-world inflection row v_h + kλ/2 (λ = αH/cos θ with
+the frame's true pitch). Each fog drive runs through the app's per-frame work (`FogPipeline`, as the
+suite does); on its settled frames the separation's error splits into
+
+* the horizon's error e_h = v_h(estimated) − v_h(true), of the horizon the frame's own fit used and of
+  the tracker's filtered horizon;
+* the inflection row's error e_i = v_i(estimated) − (v_h + kλ/2)(true), itself split into
+  the geometry (the row where the rendered road under the band's centre column has the steepest
+  ideal Koschmieder profile 1 − e^(−k t(v)), t the Euclidean ray length on the bent road, against
+  the flat world's row) and the rest (the image: tone curve, clipped fog, A∞, texture, noise, the fit).
+
+The separation's error is e_i − e_h (positive: too large, the estimate too low). Per drive the median
+over its settled frames with an inflection point; per distance bin and camera class the median over
+the drives, and the visibility error each part alone would cause: sep/(sep + part) − 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from fogsight.export.evaluation.suite import SUITE_FRAMES, SUITE_SETTLE, distance_bin
+from fogsight.mobile_stub.scenes import DISTANCE_BINS_M, SceneDrive, draw_drive
+from fogsight.runtime.camera import Camera
+from fogsight.runtime.models import resolve_model
+from fogsight.runtime.pipeline import FogPipeline
+from fogsight.runtime.visibility import VisibilityEstimator
+
+
+def geometric_inflection(drive: SceneDrive, i: int, column: int) -> float | None:
+    """The row of the steepest ideal profile 1 − e^(−k t(v)) in ``column`` of frame ``i`` (t: the
+    Euclidean ray length to the bent road), sub-pixel; None when the road does not reach it."""
+    dx, dy, dz = (c[:, column] for c in drive._rays(i))
+    t = drive._road_hits(dx[:, None], dy[:, None], dz[:, None])[:, 0].astype(np.float64)
+    road = t < 1e8
+    if road.sum() < 5:
+        return None
+    ideal = np.where(road, 1.0 - np.exp(-drive.spec.k * t), 1.0)
+    slope = -np.gradient(ideal)  # brighter towards the horizon: −dI/dv > 0 on the road
+    slope[~road] = -np.inf
+    slope[: np.argmax(road) + 2] = -np.inf  # not the rows at the road's far end
+    v = int(np.argmax(slope))
+    if not 0 < v < len(slope) - 1 or not np.isfinite(slope[v - 1]):
+        return None
+    s0, s1, s2 = slope[v - 1], slope[v], slope[v + 1]
+    curvature = s0 - 2 * s1 + s2
+    return float(v + (0.5 * (s0 - s2) / curvature if curvature < 0 else 0.0))
+
+
+def _lam(spec, pitch_deg: float) -> float:
+    return spec.focal_px * spec.mount_height_m / math.cos(math.radians(pitch_deg))
+
+
+def measure_drive(job: tuple) -> dict | None:
+    """One fog drive → its per-frame rows and the medians of its settled frames (None if clear)."""
+    seed, index, model, frames, settle = job
+    spec = draw_drive(seed, index, frames)
+    if spec.clear:
+        return None
+    drive = SceneDrive(spec, frames)
+    width, height = spec.width, spec.height
+    estimator = VisibilityEstimator(model, Camera(width, height, float(width), 0, 0, 1.5, 0.0), threads=1)
+    pipeline = FogPipeline(spec.camera, estimator, threads=1)
+    rows = []
+    for i in range(frames):
+        rgb, truth = drive.render(i)
+        result = pipeline.process(i, i / 25.0, rgb)
+        tracked, est = result.tracked, result.tracked.frame if result.tracked else None
+        if i < settle or est is None:
+            continue
+        true_vh = truth["horizon_row"]
+        true_sep = spec.k * _lam(spec, truth["pitch_deg"]) / 2.0
+        row = {"frame": i, "true_vh": true_vh, "true_sep": true_sep, "vp_found": est.vp_found}
+        row["e_h"] = est.v_h - true_vh
+        row["e_h_tracked"] = tracked.horizon_row - true_vh
+        if est.v_i is not None:
+            column = round(0.5 * (est.band[0] + est.band[1]))
+            geo = geometric_inflection(drive, i, column)
+            row["e_i"] = est.v_i - (true_vh + true_sep)
+            row["e_geometry"] = None if geo is None else geo - (true_vh + true_sep)
+        if tracked.inflection_row is not None:
+            row["e_sep_tracked"] = (tracked.inflection_row - tracked.horizon_row) - true_sep
+        # The visibility's relative error at each stage: the frame's own, the tracker's, the shown one.
+        for key, value in (
+            ("d_frame", est.d_vis_m),
+            ("d_tracked", tracked.visibility_m),
+            ("d_shown", result.record.visibility_m),
+        ):
+            row[key] = None if value is None else value / spec.visibility_m - 1.0
+        rows.append(row)
+
+    def med(key):
+        values = [r[key] for r in rows if r.get(key) is not None]
+        return statistics.median(values) if values else None
+
+    sep = spec.separation_px()
+    out = {
+        "index": index,
+        "camera_class": spec.camera_class,
+        "true_m": spec.visibility_m,
+        "bin_m": distance_bin(spec.visibility_m),
+        "separation_px": sep,
+        "vp_share": sum(r["vp_found"] for r in rows) / max(len(rows), 1),
+        "frames_with_vi": sum("e_i" in r for r in rows),
+        **{key: med(key) for key in ("e_h", "e_h_tracked", "e_i", "e_geometry", "e_sep_tracked")},
+        **{key: med(key) for key in ("d_frame", "d_tracked", "d_shown")},
+    }
+    with_vi = [r for r in rows if "e_i" in r]
+    out["e_sep"] = statistics.median(r["e_i"] - r["e_h"] for r in with_vi) if with_vi else None
+    out["e_image"] = (
+        statistics.median(r["e_i"] - r["e_geometry"] for r in with_vi if r["e_geometry"] is not None)
+        if any(r["e_geometry"] is not None for r in with_vi)
+        else None
+    )
+    return out
+
+
+def visibility_error(sep: float, part: float | None) -> float | None:
+    """The relative visibility error a separation error ``part`` (px) alone causes."""
+    if part is None or sep + part <= 0:
+        return None
+    return sep / (sep + part) - 1.0
+
+
+def _median(values):
+    values = [v for v in values if v is not None]
+    return statistics.median(values) if values else None
+
+
+def summary_rows(drives: list[dict]):
+    """(name, drives, median of each part in px and as a visibility error) per bin and class."""
+    groups = [(f"{b:g} m", [d for d in drives if d["bin_m"] == b]) for b in DISTANCE_BINS_M]
+    groups.append(("all fog", drives))
+    groups += [
+        (c, [d for d in drives if d["camera_class"] == c])
+        for c in sorted({d["camera_class"] for d in drives})
+    ]
+    for name, group in groups:
+        group = [d for d in group if d["e_sep"] is not None]
+        if not group:
+            continue
+        parts = {}
+        for key, sign in (("e_h", -1.0), ("e_i", 1.0), ("e_geometry", 1.0), ("e_image", 1.0), ("e_sep", 1.0)):
+            px = _median(d[key] for d in group)
+            err = _median(
+                visibility_error(d["separation_px"], None if d[key] is None else sign * d[key]) for d in group
+            )
+            parts[key] = (px, err)
+        yield name, len(group), _median(d["separation_px"] for d in group), parts
+
+
+def _fmt(value, scale=1.0, unit=""):
+    return "-" if value is None else f"{scale * value:+.2f}{unit}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--count", type=int, default=48)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--model", default=None)
+    parser.add_argument("--jsonl", default=None)
+    parser.add_argument("--indices", default=None, help="comma-separated drive indices instead of --count")
+    args = parser.parse_args()
+    model = str(resolve_model("visibility", args.model))
+    indices = [int(i) for i in args.indices.split(",")] if args.indices else range(args.count)
+    jobs = [(args.seed, i, model, SUITE_FRAMES, SUITE_SETTLE) for i in indices]
+    with ProcessPoolExecutor(args.workers) as pool:
+        drives = [d for d in pool.map(measure_drive, jobs) if d is not None]
+    if args.jsonl:
+        with open(args.jsonl, "w", encoding="utf-8") as out:
+            for d in drives:
+                out.write(json.dumps(d) + "\n")
+    print(
+        "per drive: median over the settled frames with an inflection point; then the median over drives\n"
+        "px: + is a larger row (lower in the image); visibility: the error that part alone causes"
+    )
+    head = f"  {'group':<16} {'drives':>6} {'sep px':>7}"
+    for label in ("horizon e_h", "inflection e_i", "  geometry", "  image", "separation"):
+        head += f" {label:>17}"
+    print(head)
+    for name, count, sep, parts in summary_rows(drives):
+        line = f"  {name:<16} {count:>6} {sep:7.1f}"
+        for key in ("e_h", "e_i", "e_geometry", "e_image", "e_sep"):
+            px, err = parts[key]
+            line += f" {_fmt(px):>7} {_fmt(err, 100, '%'):>9}"
+        print(line)
+    print("median relative visibility error per bin (drive medians): the frame's own, tracked, shown")
+    for b in DISTANCE_BINS_M:
+        group = [d for d in drives if d["bin_m"] == b]
+        stages = [_median(d[key] for d in group) for key in ("d_frame", "d_tracked", "d_shown")]
+        print(f"  {b:5g} m  " + "  ".join(f"{_fmt(v, 100, '%'):>8}" for v in stages))
+    tracked = [d for d in drives if d["e_sep_tracked"] is not None]
+    print(
+        f"tracked separation error (median over {len(tracked)} drives): "
+        f"{_fmt(_median(d['e_sep_tracked'] for d in tracked))} px; tracked horizon error "
+        f"{_fmt(_median(d['e_h_tracked'] for d in drives))} px; frames whose fit used a vanishing point "
+        f"{100 * _median(d['vp_share'] for d in drives):.0f} % (median over drives)"
+    )
+
+
+if __name__ == "__main__":
+    main()
