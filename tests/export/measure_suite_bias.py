@@ -2,7 +2,9 @@
 
 Not a test; run it to reproduce the decomposition in the README ("Visibility on roads it was not tuned
 on"): `.venv/bin/python -m tests.export.measure_suite_bias [--count 48] [--seed 0] [--workers 2]
-[--jsonl F] [--model M]` (about 6 s a drive on one core).
+[--jsonl F] [--model M] [--indices I,J,...]` (about 6 s a drive on one core); with `--ablation [--only
+NAME,NAME]` it renders 4 frames of each fog drive with one departure of the image from the
+estimator's model undone at a time (`ABLATIONS`) and reports the inflection row's error for each.
 
 d = 3/k with k = 2(v_i − v_h)/λ: an estimate too low is a separation v_i − v_h too large. The
 renderer knows the truth per frame (`SceneDrive.horizon_at`: the pitch with its oscillation, the roll,
@@ -25,6 +27,7 @@ the drives, and the visibility error each part alone would cause: sep/(sep + par
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import statistics
@@ -113,6 +116,7 @@ def measure_drive(job: tuple) -> dict | None:
         "true_m": spec.visibility_m,
         "bin_m": distance_bin(spec.visibility_m),
         "separation_px": sep,
+        "tone_contrast": spec.contrast,  # the strength of the drive's S-curve (0–0.5)
         "vp_share": sum(r["vp_found"] for r in rows) / max(len(rows), 1),
         "frames_with_vi": sum("e_i" in r for r in rows),
         **{key: med(key) for key in ("e_h", "e_h_tracked", "e_i", "e_geometry", "e_sep_tracked")},
@@ -174,9 +178,19 @@ def main() -> None:
     parser.add_argument("--model", default=None)
     parser.add_argument("--jsonl", default=None)
     parser.add_argument("--indices", default=None, help="comma-separated drive indices instead of --count")
+    parser.add_argument(
+        "--ablation", action="store_true", help="undo one departure of the image at a time (4 frames a drive)"
+    )
+    parser.add_argument("--only", default=None, help="with --ablation: comma-separated ablation names")
     args = parser.parse_args()
     model = str(resolve_model("visibility", args.model))
     indices = [int(i) for i in args.indices.split(",")] if args.indices else range(args.count)
+    if args.ablation:
+        names = tuple(args.only.split(",")) if args.only else (*ABLATIONS, "all")
+        with ProcessPoolExecutor(args.workers) as pool:
+            jobs = [(args.seed, i, model, names) for i in indices]
+            print_ablation([d for d in pool.map(ablate_drive, jobs) if d is not None], names)
+        return
     jobs = [(args.seed, i, model, SUITE_FRAMES, SUITE_SETTLE) for i in indices]
     with ProcessPoolExecutor(args.workers) as pool:
         drives = [d for d in pool.map(measure_drive, jobs) if d is not None]
@@ -203,6 +217,11 @@ def main() -> None:
         group = [d for d in drives if d["bin_m"] == b]
         stages = [_median(d[key] for d in group) for key in ("d_frame", "d_tracked", "d_shown")]
         print(f"  {b:5g} m  " + "  ".join(f"{_fmt(v, 100, '%'):>8}" for v in stages))
+    print("median relative visibility error (the frame's own) by the strength of the drive's S-curve")
+    for lo, hi in ((0.0, 1 / 6), (1 / 6, 1 / 3), (1 / 3, 0.5)):
+        group = [d for d in drives if lo <= d["tone_contrast"] < hi]
+        error = _median(d["d_frame"] for d in group)
+        print(f"  {lo:.2f}–{hi:.2f}: {len(group)} drives, {_fmt(error, 100, '%')}")
     tracked = [d for d in drives if d["e_sep_tracked"] is not None]
     print(
         f"tracked separation error (median over {len(tracked)} drives): "
@@ -210,6 +229,93 @@ def main() -> None:
         f"{_fmt(_median(d['e_h_tracked'] for d in drives))} px; frames whose fit used a vanishing point "
         f"{100 * _median(d['vp_share'] for d in drives):.0f} % (median over drives)"
     )
+
+
+# -- which departure of the image moves the inflection row (--ablation) ------------------------------
+
+# One departure from the estimator's model undone at a time (and all of them): the drive's spec fields.
+ABLATIONS = {
+    "as drawn": {},
+    "tone = stated γ 2.2": {"tone_gamma": 2.2, "contrast": 0.0},
+    "γ 2.2 with the S-curve": {"tone_gamma": 2.2},
+    "the drawn γ without S-curve": {"contrast": 0.0},
+    "fog not clipped": {"exposure": 0.8},
+    "no blur/noise/JPEG": {
+        "blur_px": 0.3,
+        "shot_noise": 0.0,
+        "read_noise": 0.0,
+        "jpeg": 100,
+        "vignette": 0.0,
+    },
+    "JPEG 100 only": {"jpeg": 100},
+    "no sensor noise only": {"shot_noise": 0.0, "read_noise": 0.0},
+    "blur 0.3 px only": {"blur_px": 0.3},
+    "no vignetting only": {"vignette": 0.0},
+    "uniform road": {
+        "patch_amp": 0.0,
+        "grain_amp": 0.0,
+        "crack_every_m": math.inf,
+        "shadow_share": 0.0,
+        "wet": False,
+    },
+    "A∞ = sky": {},  # set per drive
+    "no vehicles": {"vehicle_m": None, "oncoming": False},
+}
+ABLATION_FRAMES = (16, 20, 24, 28)
+
+
+def _ablated(spec, name: str):
+    if name == "all":
+        changes = {k: v for fields in ABLATIONS.values() for k, v in fields.items()}
+        changes.update(ABLATIONS["tone = stated γ 2.2"])
+        changes["airlight"] = spec.sky
+        return dataclasses.replace(spec, **changes)
+    if name == "A∞ = sky":
+        return dataclasses.replace(spec, airlight=spec.sky)
+    return dataclasses.replace(spec, **ABLATIONS[name])
+
+
+def ablate_drive(job: tuple, names: tuple[str, ...] = (*ABLATIONS, "all")) -> dict | None:
+    """One fog drive → per ablation the median over ABLATION_FRAMES of e_i (px) and of the frame's
+    visibility error (None without an estimate)."""
+    seed, index, model, *rest = job
+    names = tuple(rest[0]) if rest else names
+    drawn = draw_drive(seed, index, SUITE_FRAMES)
+    if drawn.clear:
+        return None
+    estimator = VisibilityEstimator(model, drawn.camera, threads=1)
+    out = {"index": index, "bin_m": distance_bin(drawn.visibility_m), "separation_px": drawn.separation_px()}
+    for name in names:
+        spec = _ablated(drawn, name)
+        drive = SceneDrive(spec, SUITE_FRAMES)
+        e_i, d = [], []
+        for i in ABLATION_FRAMES:
+            rgb, truth = drive.render(i)
+            est = estimator(rgb)
+            if est.v_i is None:
+                continue
+            true_sep = spec.k * _lam(spec, truth["pitch_deg"]) / 2.0
+            e_i.append(est.v_i - (truth["horizon_row"] + true_sep))
+            if est.d_vis_m is not None:
+                d.append(est.d_vis_m / spec.visibility_m - 1.0)
+        out[name] = (_median(e_i), _median(d))
+    return out
+
+
+def print_ablation(drives: list[dict], names: tuple[str, ...]) -> None:
+    print(
+        "inflection error e_i (px) / the frame's visibility error, median over drives, one departure undone"
+    )
+    print(f"  {'bin':<8}" + "".join(f" {n:>22}" for n in names))
+    groups = [(f"{b:g} m", [d for d in drives if d["bin_m"] == b]) for b in DISTANCE_BINS_M]
+    for label, group in [*groups, ("all fog", drives)]:
+        if not group:
+            continue
+        cells = []
+        for n in names:
+            px, err = _median(d[n][0] for d in group), _median(d[n][1] for d in group)
+            cells.append(f"{_fmt(px)} {_fmt(err, 100, '%')}")
+        print(f"  {label:<8}" + "".join(f" {c:>22}" for c in cells))
 
 
 if __name__ == "__main__":
