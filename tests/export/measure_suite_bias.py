@@ -181,7 +181,7 @@ def main() -> None:
     parser.add_argument(
         "--ablation", action="store_true", help="undo one departure of the image at a time (4 frames a drive)"
     )
-    parser.add_argument("--only", default=None, help="with --ablation: comma-separated ablation names")
+    parser.add_argument("--only", default=None, help="with --ablation: comma-separated names of ABLATIONS")
     args = parser.parse_args()
     model = str(resolve_model("visibility", args.model))
     indices = [int(i) for i in args.indices.split(",")] if args.indices else range(args.count)
@@ -258,6 +258,7 @@ ABLATIONS = {
         "shadow_share": 0.0,
         "wet": False,
     },
+    "tone stated and no vignetting": {"tone_gamma": 2.2, "contrast": 0.0, "vignette": 0.0},
     "A∞ = sky": {},  # set per drive
     "no vehicles": {"vehicle_m": None, "oncoming": False},
 }
