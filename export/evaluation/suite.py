@@ -26,7 +26,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from fogsight.mobile_stub.scenes import DISTANCE_BINS_M, SceneDrive, draw_drive
+from fogsight.mobile_stub.scenes import DISTANCE_BINS_M, DriveSpec, SceneDrive, draw_drive
 from fogsight.runtime.camera import Camera
 from fogsight.runtime.errors import FogsightError
 from fogsight.runtime.models import resolve_model
@@ -72,9 +72,15 @@ def _estimator(model: str) -> VisibilityEstimator:
 
 
 def run_drive(
-    seed: int, index: int, model: str | Path, frames: int = SUITE_FRAMES, settle: int = SUITE_SETTLE
+    seed: int,
+    index: int,
+    model: str | Path,
+    frames: int = SUITE_FRAMES,
+    settle: int = SUITE_SETTLE,
+    spec: DriveSpec | None = None,
 ) -> dict:
     """Drive ``index`` of the suite ``seed`` through the app's per-frame work → its scores (a dict).
+    ``spec`` replaces the drawn drive (a diagnostic's variant of it: tests/export/measure_suite_bias.py).
 
     Per settled frame the shown advisory is scored against the true visibility 3/k: an estimate
     (``visibility_m``), a lower bound (``visibility_at_least_m``: honest when it does not exceed the
@@ -82,7 +88,7 @@ def run_drive(
     counts the frames with an estimate whose range (``visibility_low_m``..``visibility_high_m``)
     holds the truth.
     """
-    spec = draw_drive(seed, index, frames)
+    spec = draw_drive(seed, index, frames) if spec is None else spec
     drive = SceneDrive(spec, frames)
     pipeline = FogPipeline(spec.camera, _estimator(str(model)), threads=1)
     truth = spec.visibility_m

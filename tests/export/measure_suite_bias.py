@@ -4,7 +4,8 @@ Not a test; run it to reproduce the decomposition in the README ("Visibility on 
 on"): `.venv/bin/python -m tests.export.measure_suite_bias [--count 48] [--seed 0] [--workers 2]
 [--jsonl F] [--model M] [--indices I,J,...]` (about 6 s a drive on one core); with `--ablation [--only
 NAME,NAME]` it renders 4 frames of each fog drive with one departure of the image from the
-estimator's model undone at a time (`ABLATIONS`) and reports the inflection row's error for each.
+estimator's model undone at a time (`ABLATIONS`) and reports the inflection row's error for each;
+`--suite-with NAME` prints the suite's whole table (`fogsight eval visibility --suite`) with one applied.
 
 d = 3/k with k = 2(v_i − v_h)/λ: an estimate too low is a separation v_i − v_h too large. The
 renderer knows the truth per frame (`SceneDrive.horizon_at`: the pitch with its oscillation, the roll,
@@ -35,7 +36,14 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from fogsight.export.evaluation.suite import SUITE_FRAMES, SUITE_SETTLE, distance_bin
+from fogsight.export.evaluation.suite import (
+    SUITE_FRAMES,
+    SUITE_SETTLE,
+    distance_bin,
+    print_summary,
+    run_drive,
+    summarise,
+)
 from fogsight.mobile_stub.scenes import DISTANCE_BINS_M, SceneDrive, draw_drive
 from fogsight.runtime.camera import Camera
 from fogsight.runtime.models import resolve_model
@@ -182,9 +190,22 @@ def main() -> None:
         "--ablation", action="store_true", help="undo one departure of the image at a time (4 frames a drive)"
     )
     parser.add_argument("--only", default=None, help="with --ablation: comma-separated names of ABLATIONS")
+    parser.add_argument(
+        "--suite-with", default=None, help="the suite's table (every drive) with one of ABLATIONS applied"
+    )
     args = parser.parse_args()
     model = str(resolve_model("visibility", args.model))
     indices = [int(i) for i in args.indices.split(",")] if args.indices else range(args.count)
+    if args.suite_with:
+        with ProcessPoolExecutor(args.workers) as pool:
+            jobs = [(args.seed, i, model, args.suite_with) for i in indices]
+            drives = list(pool.map(suite_drive, jobs))
+        print(f"the suite's table with the drives' {args.suite_with!r}:")
+        print_summary(summarise(drives))
+        if args.jsonl:
+            with open(args.jsonl, "w", encoding="utf-8") as out:
+                out.writelines(json.dumps(d) + "\n" for d in drives)
+        return
     if args.ablation:
         names = tuple(args.only.split(",")) if args.only else (*ABLATIONS, "all")
         with ProcessPoolExecutor(args.workers) as pool:
@@ -301,6 +322,13 @@ def ablate_drive(job: tuple, names: tuple[str, ...] = (*ABLATIONS, "all")) -> di
                 d.append(est.d_vis_m / spec.visibility_m - 1.0)
         out[name] = (_median(e_i), _median(d))
     return out
+
+
+def suite_drive(job: tuple) -> dict:
+    """The suite's scores of one drive (clear ones too) with the ablation ``name`` applied."""
+    seed, index, model, name = job
+    spec = _ablated(draw_drive(seed, index, SUITE_FRAMES), name)
+    return run_drive(seed, index, model, spec=spec)
 
 
 def print_ablation(drives: list[dict], names: tuple[str, ...]) -> None:

@@ -3,6 +3,7 @@ as a regression test of the estimator's errors (the full suite is `fogsight eval
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import cv2
@@ -116,6 +117,10 @@ def test_a_fixed_slice_of_the_suite(visibility_model):
         assert d["width"] == 512 and d["true_m"] == pytest.approx(true_m, abs=1e-3)
         assert d["relative_error"] == pytest.approx(error, abs=0.01), index
         assert d["unsafe"] == 0 and d["estimate"] == d["frames"] == 8  # every settled frame estimated
+        if index == SLICE[0][0]:  # a drive given as its spec is scored as that drive
+            assert run_drive(0, index, visibility_model, 24, 16, spec=draw_drive(0, index, 24)) == d
+            brighter = dataclasses.replace(draw_drive(0, index, 24), exposure=0.8)
+            assert run_drive(0, index, visibility_model, 24, 16, spec=brighter) != d
     clear = run_drive(0, CLEAR_DRIVE, visibility_model, frames=24, settle=16)
     assert clear["clear"] and clear["unsafe"] == 0
     assert clear["fog_class"] == 0 and clear["no_fog"] == 8 and clear["estimate_m"] is None
