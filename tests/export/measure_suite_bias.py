@@ -36,6 +36,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from fogsight.export.cli import export_on_demand
 from fogsight.export.evaluation.suite import (
     SUITE_FRAMES,
     SUITE_SETTLE,
@@ -46,7 +47,7 @@ from fogsight.export.evaluation.suite import (
 )
 from fogsight.mobile_stub.scenes import DISTANCE_BINS_M, SceneDrive, draw_drive
 from fogsight.runtime.camera import Camera
-from fogsight.runtime.models import resolve_model
+from fogsight.runtime.models import resolve_model, set_exporter
 from fogsight.runtime.pipeline import FogPipeline
 from fogsight.runtime.visibility import VisibilityEstimator
 
@@ -194,6 +195,7 @@ def main() -> None:
         "--suite-with", default=None, help="the suite's table (every drive) with one of ABLATIONS applied"
     )
     args = parser.parse_args()
+    set_exporter(export_on_demand)  # a missing cached model is exported first, as `fogsight` does
     model = str(resolve_model("visibility", args.model))
     indices = [int(i) for i in args.indices.split(",")] if args.indices else range(args.count)
     if args.suite_with:
