@@ -5,7 +5,8 @@ on"): `.venv/bin/python -m tests.export.measure_suite_bias [--count 48] [--seed 
 [--jsonl F] [--model M] [--indices I,J,...]` (about 6 s a drive on one core); with `--ablation [--only
 NAME,NAME]` it renders 4 frames of each fog drive with one departure of the image from the
 estimator's model undone at a time (`ABLATIONS`) and reports the inflection row's error for each;
-`--suite-with NAME` prints the suite's whole table (`fogsight eval visibility --suite`) with one applied.
+`--with NAME` applies one of them to the drives of the decomposition, and with `--suite` the suite's
+whole table (`fogsight eval visibility --suite`) is printed instead.
 
 d = 3/k with k = 2(v_i − v_h)/λ: an estimate too low is a separation v_i − v_h too large. The
 renderer knows the truth per frame (`SceneDrive.horizon_at`: the pitch with its oscillation, the roll,
@@ -78,8 +79,8 @@ def _lam(spec, pitch_deg: float) -> float:
 
 def measure_drive(job: tuple) -> dict | None:
     """One fog drive → its per-frame rows and the medians of its settled frames (None if clear)."""
-    seed, index, model, frames, settle = job
-    spec = draw_drive(seed, index, frames)
+    seed, index, model, frames, settle, name = job
+    spec = _ablated(draw_drive(seed, index, frames), name)
     if spec.clear:
         return None
     drive = SceneDrive(spec, frames)
@@ -191,18 +192,17 @@ def main() -> None:
         "--ablation", action="store_true", help="undo one departure of the image at a time (4 frames a drive)"
     )
     parser.add_argument("--only", default=None, help="with --ablation: comma-separated names of ABLATIONS")
-    parser.add_argument(
-        "--suite-with", default=None, help="the suite's table (every drive) with one of ABLATIONS applied"
-    )
+    parser.add_argument("--with", dest="variant", default="as drawn", help="one of ABLATIONS, applied")
+    parser.add_argument("--suite", action="store_true", help="the suite's table instead (every drive)")
     args = parser.parse_args()
     set_exporter(export_on_demand)  # a missing cached model is exported first, as `fogsight` does
     model = str(resolve_model("visibility", args.model))
     indices = [int(i) for i in args.indices.split(",")] if args.indices else range(args.count)
-    if args.suite_with:
+    if args.suite:
         with ProcessPoolExecutor(args.workers) as pool:
-            jobs = [(args.seed, i, model, args.suite_with) for i in indices]
+            jobs = [(args.seed, i, model, args.variant) for i in indices]
             drives = list(pool.map(suite_drive, jobs))
-        print(f"the suite's table with the drives' {args.suite_with!r}:")
+        print(f"the suite's table, the drives {args.variant!r}:")
         print_summary(summarise(drives))
         if args.jsonl:
             with open(args.jsonl, "w", encoding="utf-8") as out:
@@ -214,7 +214,7 @@ def main() -> None:
             jobs = [(args.seed, i, model, names) for i in indices]
             print_ablation([d for d in pool.map(ablate_drive, jobs) if d is not None], names)
         return
-    jobs = [(args.seed, i, model, SUITE_FRAMES, SUITE_SETTLE) for i in indices]
+    jobs = [(args.seed, i, model, SUITE_FRAMES, SUITE_SETTLE, args.variant) for i in indices]
     with ProcessPoolExecutor(args.workers) as pool:
         drives = [d for d in pool.map(measure_drive, jobs) if d is not None]
     if args.jsonl:
