@@ -55,6 +55,11 @@ class Hyper(NamedTuple):
     # thinning's neighbour, the hysteresis rounds and the band's rise above the horizon
     crop_margin: int = 16
 
+    def edge_margin(self) -> int:
+        """Pixels an edge depends on around it: the Deriche radius, the thinning's neighbour, the
+        hysteresis rounds (the margin of the parts of `roi.split_edges`)."""
+        return deriche_radius(self.deriche_alpha) + 1 + self.hysteresis_rounds
+
     def min_side(self) -> int:
         """Smallest frame side the graph takes (the replicate padding of the Deriche kernels)."""
         return max(2 * deriche_radius(self.deriche_alpha) + 1, self.candidates + 4, self.seed_rows + 1)
@@ -123,7 +128,15 @@ def estimate_visibility(
     # Only the rows from roi.first_row down are computed, above H/2 only on the seed window's strip
     # (`roi`); rows are those of the crop below, offset back to the frame's in the outputs.
     roi = region_of_interest(
-        height, width, calibrated, reach, h.crop_margin, h.min_side(), cx, seed_half_width
+        height,
+        width,
+        calibrated,
+        reach,
+        h.crop_margin,
+        h.min_side(),
+        cx,
+        seed_half_width,
+        min(h.edge_margin(), h.crop_margin),
     )
     top_row = roi.first_row
     rows = height - top_row
@@ -131,7 +144,7 @@ def estimate_visibility(
         frame,
         roi,
         height,
-        h.crop_margin,
+        min(h.edge_margin(), h.crop_margin),
         lambda grey: canny_deriche(
             grey, h.deriche_alpha, t(h.canny_low), t(h.canny_high), h.hysteresis_rounds
         ),

@@ -25,8 +25,8 @@ class RegionOfInterest(NamedTuple):
     first_column: int  # the seed window's first column
     columns: int  # the seed window's columns
     # The rows above the Hough vote's (H/2) matter only on the seed window's columns: they are computed
-    # on the strip of those columns widened by the margin, rows first_row … H/2 + margin; the rest on
-    # the full width from lower_row = max(H/2 − margin, first_row) down (`split_edges`).
+    # on the strip of those columns widened by the edge margin, rows first_row … H/2 + edge margin; the
+    # rest on the full width from lower_row = max(H/2 − edge margin, first_row) down (`split_edges`).
     lower_row: int
     strip_column: int  # the strip's first column
     strip_columns: int
@@ -51,20 +51,23 @@ def region_of_interest(
     min_rows: int,
     seed_u: torch.Tensor,
     seed_half_width: torch.Tensor,
+    edge_margin: int | None = None,
 ) -> RegionOfInterest:
     """The first row, the seed window's columns and the split of the rows (`RegionOfInterest`).
 
     first_row = ⌊min(calibrated − reach, H/2) − margin⌋, clamped to [0, H − min_rows]: `margin` rows
-    must cover the Deriche kernels' radius, the thinning's neighbour, the hysteresis rounds (so that
-    the edges of the lower half are the full frame's) and the band's rise above the horizon; the same
-    margin of columns either side of the seed window, and of rows across H/2, keeps the edges of the
-    upper strip and of the lower part those of the whole crop.
+    must cover the edge chain's reach (below) and the band's rise above the horizon. The parts of
+    `split_edges` need only the edge chain's reach, `edge_margin` (the Deriche kernels' radius, the
+    thinning's neighbour, the hysteresis rounds: an edge depends on the grey levels at most that many
+    pixels away): that many columns either side of the seed window, and rows across H/2, keep the
+    edges of the upper strip and of the lower part those of the whole crop.
 
     Args:
         height, width: the frame's sizes (symbolic ints under export).
         calibrated: () the calibrated horizon row, px; reach: its search range, px.
         margin: rows; min_rows: the fewest rows kept (the graph's smallest side).
         seed_u, seed_half_width: () the seed window, px.
+        edge_margin: pixels, at most `margin` (None: `margin`).
     Returns:
         RegionOfInterest.
     """
@@ -75,10 +78,11 @@ def region_of_interest(
     half_width = seed_half_width.clamp_min(0.0)
     first_column = _index(torch.ceil(seed_u - half_width), 0, width - 1)
     last_column = _index(torch.floor(seed_u + half_width), first_column, width - 1)
+    reach_px = margin if edge_margin is None else edge_margin
     zero = torch.zeros((), dtype=torch.int64, device=calibrated.device)
-    lower_row = _index(zero + (height // 2 - margin), first_row, height // 2)
-    strip_column = _index(zero + (first_column - margin), 0, first_column)
-    strip_last = _index(zero + (last_column + margin), last_column, width - 1)
+    lower_row = _index(zero + (height // 2 - reach_px), first_row, height // 2)
+    strip_column = _index(zero + (first_column - reach_px), 0, first_column)
+    strip_last = _index(zero + (last_column + reach_px), last_column, width - 1)
     return RegionOfInterest(
         first_row,
         first_column,
@@ -106,7 +110,8 @@ def split_edges(
 ) -> SplitEdges:
     """Grey levels and edges where the graph reads them: the full width from roi.lower_row down (the
     Hough vote's rows and their margin) and the seed window's columns of the crop's rows, the part
-    above H/2 from the strip of `RegionOfInterest`. Each part has `margin` rows or columns beyond
+    above H/2 from the strip of `RegionOfInterest`. Each part has `margin` (the edge chain's reach,
+    `region_of_interest`'s edge_margin) rows or columns beyond
     what is read from it (or the frame's border), so the values read are those of the whole crop.
     The seed window's blocking edges are made on each part and joined (one boolean plane joined, not
     each plane of the edges).

@@ -70,9 +70,17 @@ def test_the_split_parts_hold_the_whole_crops_grey_levels_and_edges_where_they_a
     calibrated = cy - focal * torch.tan(pitch * (math.pi / 180.0))
     reach = float(focal) * math.tan(math.radians(h.vp_pitch_range_deg))
     roi = region_of_interest(
-        height, width, calibrated, reach, h.crop_margin, h.min_side(), cx, torch.tensor(0.1 * width)
+        height,
+        width,
+        calibrated,
+        reach,
+        h.crop_margin,
+        h.min_side(),
+        cx,
+        torch.tensor(0.1 * width),
+        h.edge_margin(),
     )
-    assert roi.strip_columns < width and roi.lower_row == height // 2 - h.crop_margin
+    assert roi.strip_columns < width and roi.lower_row == height // 2 - h.edge_margin()
 
     def edges_of(grey):
         return V.canny_deriche(grey, h.deriche_alpha, torch.tensor(2.0), torch.tensor(5.0), 4)
@@ -80,7 +88,7 @@ def test_the_split_parts_hold_the_whole_crops_grey_levels_and_edges_where_they_a
     def blocking_of(edges):
         return V.blocking_edges(edges, torch.tensor(h.step_tolerance))
 
-    parts = split_edges(frame, roi, height, h.crop_margin, edges_of, blocking_of)
+    parts = split_edges(frame, roi, height, h.edge_margin(), edges_of, blocking_of)
     grey = V.frame_grey(frame[roi.first_row :])
     whole = edges_of(grey)
     first, last = roi.first_column, roi.first_column + roi.columns
