@@ -211,11 +211,17 @@ def hough_lines(
     member = members.index_select(0, at)
     theta_index = torch.div(member, blocks * _BLOCK, rounding_mode="floor")
     rho_index = member - theta_index * (blocks * _BLOCK)
-    near = ((theta_index.reshape(-1, 1) - theta_index.reshape(1, -1)).abs() <= nms // 2) & (
-        (rho_index.reshape(-1, 1) - rho_index.reshape(1, -1)).abs() <= nms // 2
-    )
-    beaten = (near & (value.reshape(1, -1) > value.reshape(-1, 1))).to(votes.dtype).amax(dim=1)
-    peak = 1.0 - beaten
+    # Candidate j beats i when it is in i's window and has more votes. The votes are whole numbers,
+    # so v_j > v_i is (v_i + 1) − v_j ≤ 0 and the three tests are one: the largest of |Δθ|, |Δρ| and
+    # (v_i + 1 + nms//2) − v_j is at most nms//2. One (pool, pool) float maximum and a row minimum
+    # (float bins, exact below 2²⁴: cheaper than int64 differences and boolean ands).
+    half = nms // 2
+    t, r = theta_index.to(votes.dtype), rho_index.to(votes.dtype)
+    d_theta = (t.reshape(-1, 1) - t.reshape(1, -1)).abs()
+    d_rho = (r.reshape(-1, 1) - r.reshape(1, -1)).abs()
+    d_votes = (value.reshape(-1, 1) + (1.0 + half)) - value.reshape(1, -1)
+    nearest = torch.maximum(torch.maximum(d_theta, d_rho), d_votes).amin(dim=1)
+    peak = (nearest > half).to(votes.dtype)
     # The first `lines` peaks in candidate order: rank scores are distinct, so the order is fixed.
     rank = torch.arange(pool, 0, -1, dtype=torch.float32, device=votes.device)
     _, pick = torch.topk(rank * peak, lines)

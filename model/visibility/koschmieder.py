@@ -43,7 +43,9 @@ def band_profile(grey: torch.Tensor, band: Band, max_width: int) -> torch.Tensor
     used = ((slot >= lower) & (slot < lower + count)).to(grey.dtype)
     below = (slot < lower).to(grey.dtype)
     column = (first + slot - lower).clamp(0, width - 1)
-    values = grey.index_select(1, column)  # (H, max_width)
+    # Whole rows of the transposed window gathered (a Gather of columns, one value at a time, costs
+    # about 3× the transpose and the row gather in onnxruntime).
+    values = grey.t().index_select(0, column).t()  # (H, max_width)
     values = values * used + BIG * (1.0 - used - below) - BIG * below
     k = max_width - (max_width - 1) // 2
     # The k-th largest is the least of the k largest: an unsorted top-k (faster in onnxruntime) and a min.
