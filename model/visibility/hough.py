@@ -60,17 +60,17 @@ def edge_pixels(
     # onnxruntime a NonZero of floats is faster than a comparison and a NonZero of booleans, and one
     # index per pixel is cheaper to write than two).
     flat = torch.nonzero(edges.edges[from_row:].reshape(-1)).reshape(-1) + from_row * width
-    v = torch.div(flat, width, rounding_mode="floor")
-    u = flat - v * width
     gx = edges.gx.reshape(-1).index_select(0, flat)
     gy = edges.gy.reshape(-1).index_select(0, flat)
     normal = torch.atan2(gy, gx)
     normal = normal + math.pi * (normal < 0).to(normal.dtype)
+    if silent is not None:  # a selection on the E pixels (before their coordinates), not on the frame
+        kept = torch.nonzero((normal - math.pi / 2).abs() > silent).reshape(-1)
+        flat, normal = flat.index_select(0, kept), normal.index_select(0, kept)
+    v = torch.div(flat, width, rounding_mode="floor")
+    u = flat - v * width
     x = u.to(torch.float32) - (width - 1) * 0.5
     y = (v + row_offset).to(torch.float32) - (height - 1) * 0.5
-    if silent is not None:  # a selection on the E pixels, not another pass over the frame
-        kept = torch.nonzero((normal - math.pi / 2).abs() > silent).reshape(-1)
-        x, y, normal = x.index_select(0, kept), y.index_select(0, kept), normal.index_select(0, kept)
     return EdgePixels(x, y, normal)
 
 
@@ -95,22 +95,26 @@ def hough_accumulator(
         (theta_bins, rho_bins) float32 votes.
     """
     device = pixels.x.device
-    centre_bin = torch.floor(pixels.normal * (theta_bins / math.pi) + 0.5).to(torch.int64)
-    offsets = torch.arange(-spread, spread + 1, device=device)
+    # Bin numbers as float32 throughout (whole numbers below 2²⁴: exact), one cast of the final index:
+    # cheaper in onnxruntime than int64 arithmetic on the (E, 2s + 1) votes.
+    centre_bin = torch.floor(pixels.normal * (theta_bins / math.pi) + 0.5)
+    offsets = torch.arange(-spread, spread + 1, dtype=torch.float32, device=device)
     raw = centre_bin.reshape(-1, 1) + offsets.reshape(1, -1)  # (E, 2s + 1), may leave [0, T)
-    bins = raw - torch.div(raw, theta_bins, rounding_mode="floor") * theta_bins
+    # −1, 0 or 1; raw is whole, so the half bin keeps the product half a bin from every integer
+    turns = torch.floor((raw + 0.5) * (1.0 / theta_bins))
+    bins = raw - turns * theta_bins
     # ρ(θc + δ) = (x cos θc + y sin θc)·cos δ + (y cos θc − x sin θc)·sin δ: one (E, 2) × (2, 2s + 1)
     # product, in bins (×rho_bins/D); a bin that wrapped round is θ ∓ π, the same line with −ρ.
-    centre = centre_bin.to(torch.float32) * (math.pi / theta_bins)
+    centre = centre_bin * (math.pi / theta_bins)
     cos, sin = torch.cos(centre), torch.sin(centre)
     scale = rho_bins / diagonal
     along = (pixels.x * cos + pixels.y * sin) * scale
     across = (pixels.y * cos - pixels.x * sin) * scale
-    delta = offsets.to(torch.float32) * (math.pi / theta_bins)
+    delta = offsets * (math.pi / theta_bins)
     rho = torch.stack([along, across], dim=1) @ torch.stack([torch.cos(delta), torch.sin(delta)])
-    flip = 1.0 - 2.0 * (raw != bins).to(torch.float32)
-    rho_bin = torch.floor(rho * flip + rho_bins * 0.5).clamp(0, rho_bins - 1).to(torch.int64)
-    index = (bins * rho_bins + rho_bin).reshape(-1)
+    flip = 1.0 - 2.0 * turns.abs()
+    rho_bin = torch.floor(rho * flip + rho_bins * 0.5).clamp(0, rho_bins - 1)
+    index = (bins * rho_bins + rho_bin).to(torch.int64).reshape(-1)
     votes = torch.zeros(theta_bins * rho_bins, dtype=torch.float32, device=device)
     votes = votes.scatter_add(0, index, torch.ones_like(index, dtype=torch.float32))
     return votes.reshape(theta_bins, rho_bins)
