@@ -108,13 +108,15 @@ _BANDS = 16
 
 
 def deriche_gradient(grey: torch.Tensor, alpha: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """Separable Deriche gradient: gx = g_u ∗ f_v ∗ I, gy = g_v ∗ f_u ∗ I (replicate borders).
+    """Separable Deriche gradient: gx = g_u ∗ f_v ∗ I, gy = f_u ∗ g_v ∗ I (replicate borders).
 
-    The rows are cut into _BANDS bands of n = ⌈H/_BANDS⌉ rows, the channels of depthwise
-    convolutions: the horizontal pass (f_u∗I and g_u∗I) needs no rows of the neighbouring bands; for
-    the vertical pass the bands are cut again with r rows of their neighbours on either side (rows
-    outside the frame repeat the first or last row: the replicate border). Each output is one
-    depthwise convolution of the whole frame.
+    The frame's columns are replicated r either side, its rows cut into _BANDS bands of
+    n = ⌈H/_BANDS⌉ rows with r rows of their neighbours on either side (rows outside the frame
+    repeat the first or last row: the replicate border), the channels of depthwise convolutions:
+    the vertical pass (f_v∗I and g_v∗I) first, then the horizontal pass on its outputs, which
+    needs no rows of the neighbouring bands. The four convolutions run one after the other in
+    onnxruntime's blocked layout (one reorder in, two out: the horizontal-first order needs the
+    bands regrouped between the passes, two more reorders and a second gather).
 
     Args:
         grey: (H, W) grey levels.
@@ -125,13 +127,12 @@ def deriche_gradient(grey: torch.Tensor, alpha: float) -> tuple[torch.Tensor, to
     r = (smooth.numel() - 1) // 2
     height, width = grey.shape[0], grey.shape[1]
     band = (height + _BANDS - 1) // _BANDS
-    # Replicate r columns either side; pad the rows to _BANDS·n (rows H… are never read below).
-    x = F.pad(grey.reshape(1, 1, height, width), (r, r, 0, _BANDS * band - height), mode="replicate")
-    x = x.reshape(1, _BANDS, band, width + 2 * r)
-    along_u = _depthwise(x, smooth, vertical=False).reshape(_BANDS * band, width)  # f_u∗I
-    across_u = _depthwise(x, deriv, vertical=False).reshape(_BANDS * band, width)  # g_u∗I
-    gy = _depthwise(_row_bands(along_u, height, _BANDS, band, r), deriv, vertical=True)
-    gx = _depthwise(_row_bands(across_u, height, _BANDS, band, r), smooth, vertical=True)
+    x = F.pad(grey.reshape(1, 1, height, width), (r, r, 0, 0), mode="replicate")
+    bands = _row_bands(x.reshape(height, width + 2 * r), height, _BANDS, band, r)
+    along_v = _depthwise(bands, smooth, vertical=True)  # f_v∗I, (1, _BANDS, n, W + 2r)
+    across_v = _depthwise(bands, deriv, vertical=True)  # g_v∗I
+    gx = _depthwise(along_v, deriv, vertical=False)
+    gy = _depthwise(across_v, smooth, vertical=False)
     return gx.reshape(_BANDS * band, width)[:height], gy.reshape(_BANDS * band, width)[:height]
 
 
