@@ -139,7 +139,8 @@ def split_edges(
         return x[:upper_rows, inner : inner + roi.columns]
 
     def below(x: torch.Tensor) -> torch.Tensor:
-        return x[skipped:, first:last]
+        # The columns first: each slice is a copy in onnxruntime, and the window's columns are few.
+        return x[:, first:last][skipped:]
 
     lower_seed = Edges(*(None if x is None else below(x) for x in lower))
     blocking = torch.cat([upper(blocking_of(strip)), blocking_of(lower_seed)])
