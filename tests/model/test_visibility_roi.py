@@ -69,16 +69,9 @@ def test_the_split_parts_hold_the_whole_crops_grey_levels_and_edges_where_they_a
     focal, cx, cy, _, pitch = camera_tensors(camera)
     calibrated = cy - focal * torch.tan(pitch * (math.pi / 180.0))
     reach = float(focal) * math.tan(math.radians(h.vp_pitch_range_deg))
+    window = (cx, torch.tensor(0.1 * width))
     roi = region_of_interest(
-        height,
-        width,
-        calibrated,
-        reach,
-        h.crop_margin,
-        h.min_side(),
-        cx,
-        torch.tensor(0.1 * width),
-        h.edge_margin(),
+        height, width, calibrated, reach, h.crop_margin, h.min_side(), *window, h.edge_margin()
     )
     assert roi.strip_columns < width and roi.lower_row == height // 2 - h.edge_margin()
 
