@@ -417,8 +417,8 @@ def _opponent_channels(levels: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     # 3 → 3 mix); yellow-blue and red-green are exact (halves and integers). Stacked on a new last axis
     # and permuted: a channels-last tensor in one copy.
     yellow_blue, red_green = (r + g) * 0.5 - b, r - g
-    stacked = torch.stack([r * wr + g * wg + b * wb, yellow_blue, red_green], dim=-1)
-    return stacked.squeeze(1).permute(0, 3, 1, 2), yellow_blue, red_green
+    stacked = torch.cat([r * wr + g * wg + b * wb, yellow_blue, red_green], dim=1)
+    return stacked, yellow_blue, red_green
 
 
 def _contrast_energy(channels: Tensor) -> Tensor:
@@ -435,12 +435,15 @@ def _contrast_energy(channels: Tensor) -> Tensor:
     kernel = torch.tensor(_CE_TAPS[::-1], dtype=dtype, device=device)
     along_x = torch.cat([channels[..., :, 1:n], channels, channels[..., :, -n:]], dim=-1)
     along_y = torch.cat([channels[..., 1:n, :], channels, channels[..., -n:, :]], dim=-2)
-    kernel_x = kernel.view(1, 1, 1, _CE_TAP_COUNT).expand(3, 1, 1, _CE_TAP_COUNT).contiguous()
     kernel_y = kernel.view(1, 1, _CE_TAP_COUNT, 1).expand(3, 1, _CE_TAP_COUNT, 1).contiguous()
     # The 1e-18 offset of cx (far below anything the threshold lets through) keeps √(cx² + cy²) and its
     # gradient finite where both responses vanish.
     offset = torch.full((3,), 1e-18, dtype=dtype, device=device)
-    cx = F.conv2d(along_x, kernel_x, bias=offset, groups=3)
+    # Along x, the rows as channels: (B, 3, H, W + 19) viewed as (3BH/8, 8, 1, W + 19), one depthwise
+    # convolution of 8 channels (H is a multiple of 8, the patch side).
+    rows_x = along_x.reshape(-1, 8, 1, along_x.shape[-1])
+    kernel_rows = kernel.view(1, 1, 1, _CE_TAP_COUNT).expand(8, 1, 1, _CE_TAP_COUNT).contiguous()
+    cx = F.conv2d(rows_x, kernel_rows, bias=offset[:1].expand(8), groups=8).reshape(channels.shape)
     cy = F.conv2d(along_y, kernel_y, groups=3)
     # Back to NCHW for what follows: per-channel broadcasts are slow channels-last.
     contrast = torch.sqrt(torch.addcmul(cx * cx, cy, cy)).contiguous()
