@@ -409,13 +409,12 @@ def _local_moments(grey: Tensor) -> tuple[Tensor, Tensor]:
 
 def _opponent_channels(levels: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     """(B, 3, H, W) 8-bit RGB → grey 0.299R + 0.587G + 0.114B, yellow-blue (R + G)/2 − B and red-green R − G
-    stacked channels-last (B, 3, H, W) (the layout the grouped convolutions below are fast in), and the
-    yellow-blue and red-green planes (B, 1, H, W) by themselves (the colourfulness reads them)."""
+    stacked (B, 3, H, W), and the yellow-blue and red-green planes (B, 1, H, W) by themselves (the
+    colourfulness reads them)."""
     r, g, b = levels[:, 0:1], levels[:, 1:2], levels[:, 2:3]
     (wr, wg, wb), _, _ = _CE_CHANNEL_WEIGHTS
-    # Element-wise rather than a 1×1 convolution (which torch runs on its slow path for a channels-last
-    # 3 → 3 mix); yellow-blue and red-green are exact (halves and integers). Stacked on a new last axis
-    # and permuted: a channels-last tensor in one copy.
+    # Element-wise rather than a 1×1 convolution; yellow-blue and red-green are exact (halves and
+    # integers).
     yellow_blue, red_green = (r + g) * 0.5 - b, r - g
     stacked = torch.cat([r * wr + g * wg + b * wb, yellow_blue, red_green], dim=1)
     return stacked, yellow_blue, red_green
@@ -445,8 +444,7 @@ def _contrast_energy(channels: Tensor) -> Tensor:
     kernel_rows = kernel.view(1, 1, 1, _CE_TAP_COUNT).expand(8, 1, 1, _CE_TAP_COUNT).contiguous()
     cx = F.conv2d(rows_x, kernel_rows, bias=offset[:1].expand(8), groups=8).reshape(channels.shape)
     cy = F.conv2d(along_y, kernel_y, groups=3)
-    # Back to NCHW for what follows: per-channel broadcasts are slow channels-last.
-    contrast = torch.sqrt(torch.addcmul(cx * cx, cy, cy)).contiguous()
+    contrast = torch.sqrt(torch.addcmul(cx * cx, cy, cy))
     peak = contrast.amax(dim=(2, 3), keepdim=True)
     peak = torch.where(peak > 0, peak, 1.0)  # a constant channel: its contrasts are 0, below the threshold
     threshold = torch.tensor(_CE_THRESHOLDS, dtype=dtype, device=device).view(1, 3, 1, 1)
