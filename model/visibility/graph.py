@@ -10,8 +10,8 @@ import torch
 
 from .edges import canny_deriche, deriche_radius
 from .hough import edge_pixels, hough_accumulator, hough_lines, refine_lines, silent_normals
-from .koschmieder import band_profile, inflection, visibility_from_rows
-from .region import blocking_edges, growth_conditions, widest_band
+from .koschmieder import band_profile, inflection, marking_rows, visibility_from_rows
+from .region import Band, blocking_edges, bridge_markings, growth_conditions, widest_band
 from .roi import region_of_interest, split_edges
 from .vanishing import vanishing_point
 
@@ -42,6 +42,12 @@ class Hyper(NamedTuple):
     step_tolerance: float = 12.0
     block_slope: float = 10.0  # grey levels per pixel: weaker edges (road texture, noise) do not block
     band_slack: int = 2  # rows a band column may stop short of the region's top
+    # rows of blocking pixels a band column may climb over when no band enters the sky without
+    # (a transverse marking's edge: `region.bridge_markings`); 0: none
+    bridge_gap: int = 6
+    # grey levels: a bridged band's row brighter than that above the darkest row between the horizon
+    # and it is a marking's, out of the fits (`koschmieder.marking_rows`)
+    marking_contrast: float = 10.0
     band_width: int = 32  # most central band columns of the per-row median
     above_horizon: float = 5.0  # rows the band must rise above the horizon (the region enters the sky)
     min_contrast: float = 8.0  # least fitted A∞ − R of an inflection point, grey levels
@@ -175,7 +181,20 @@ def estimate_visibility(
     )
     # The band of the grown region is the band of its conditions (see `widest_band`): no growing.
     band = widest_band(conditions, h.band_slack)
+    strict = None
+    if h.bridge_gap > 0:
+        # No band into the sky: the band of the conditions with the markings' edges bridged.
+        over = widest_band(bridge_markings(conditions, h.bridge_gap), h.band_slack)
+        strict = band.found * (band.top.to(torch.float32) < v_h_crop - h.above_horizon).to(torch.float32)
+        band = Band(*(torch.where(strict > 0.5, a, b) for a, b in zip(band, over)))
     profile = band_profile(parts.seed_grey, band, h.band_width)
+    usable = None
+    if strict is not None:
+        # A bridged band's marking rows: out of the fits, and the profile there the darkest row above.
+        marking, unmarked = marking_rows(profile, v_h_crop, t(h.marking_contrast))
+        marking = marking * (1.0 - strict)
+        usable = 1.0 - marking
+        profile = profile + marking * (unmarked - profile)
     offset = band.found.to(torch.int64) * first  # the frame's columns (0, 0 without a band)
     band = band._replace(left=band.left + offset, right=band.right + offset)
     has_band = band.found
@@ -193,6 +212,7 @@ def estimate_visibility(
         tone_gamma=tone_gamma,
         saturated=h.saturated,
         grid=h.fit_grid,
+        usable=usable,
     )
     # The drawn curve: the band's rows of any band (also one that stays below the horizon), −1 elsewhere
     # (and on the rows above the crop).

@@ -52,6 +52,24 @@ def band_profile(grey: torch.Tensor, band: Band, max_width: int) -> torch.Tensor
     return torch.topk(values, k, dim=1, sorted=False).values.amin(dim=1)
 
 
+def marking_rows(
+    profile: torch.Tensor, v_h: torch.Tensor, contrast: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(H,) 0/1 the rows below the horizon whose median is brighter by more than ``contrast`` than
+    the darkest row between the horizon and them, and (H,) the profile with those rows set to that
+    darkest level.
+
+    In fog the road's profile only darkens from the horizon down; a transverse marking the band
+    climbed over (`region.bridge_markings`) is paint, far brighter than the asphalt above it, and its
+    rows would lift the profile's monotone majorant and be fitted as fog.
+    """
+    rows = torch.arange(profile.shape[0], dtype=profile.dtype, device=profile.device)
+    below = (rows > v_h).to(profile.dtype)
+    darkest = -running_max_down(-(profile * below + BIG * (1.0 - below)))
+    marking = below * (profile > darkest + contrast).to(profile.dtype)
+    return marking, profile + marking * (darkest - profile)
+
+
 # Rows per block of the running extrema (`running_max_down`).
 _PREFIX_BLOCK = 16
 
@@ -182,6 +200,7 @@ def inflection(
     tone_gamma: torch.Tensor | None = None,
     saturated: float | None = None,
     grid: int = 0,
+    usable: torch.Tensor | None = None,
 ) -> Inflection:
     """Step 7: the inflection row v_i of the band's profile.
 
@@ -210,6 +229,7 @@ def inflection(
         grid: candidates added on a geometric grid of v_c − v_h from 0.5 rows to the frame
             height (the whole profile fitted, not only at its steepest rows); the refinement then
             spans the grid's step at the chosen row.
+        usable: (H,) 0/1 rows the fits may use (None: every row of the band; `marking_rows`).
     Returns:
         Inflection (its `curve` is the monotone profile the candidates come from).
     """
@@ -217,6 +237,8 @@ def inflection(
     dtype = profile.dtype
     rows = torch.arange(height, dtype=dtype, device=profile.device)
     weight = (rows >= band.top.to(dtype)).to(dtype)
+    if usable is not None:
+        weight = weight * usable
     if saturated is not None:
         weight = weight * (profile < saturated).to(dtype)
     if tone_gamma is not None:
@@ -250,7 +272,8 @@ def inflection(
         found_c = torch.cat([found_c, (on_grid < height - 2) & (band.found > 0.5)])
     error, road, airlight = koschmieder_fit(fit, rows_c)
     contrast = airlight - road
-    usable = found_c & (contrast >= min_contrast)
+    # A physical fit: fog brighter than the road by min_contrast, and a road luminance not below 0.
+    usable = found_c & (contrast >= min_contrast) & (road >= 0.0)
     if max_residual is not None:  # error is a mean square: compare squares (contrast > 0 here)
         usable = usable & (error <= max_residual * max_residual * contrast * contrast)
     usable = usable.to(dtype)

@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import torch
+import torch.nn.functional as F
 
 from .edges import Edges, _shifted
 from .guards import BIG
@@ -113,6 +114,44 @@ def growth_conditions(
     return (similar & start & ~blocking).to(grey.dtype)
 
 
+def column_tops(region: torch.Tensor) -> torch.Tensor:
+    """(W,) float: the first row of each column's bottom run of the region (H: not even row H − 1)."""
+    rows = torch.arange(1, region.shape[0] + 1, dtype=region.dtype, device=region.device).reshape(-1, 1)
+    return ((1.0 - region) * rows).amax(dim=0)
+
+
+def bridge_markings(region: torch.Tensor, gap: int) -> torch.Tensor:
+    """The region with every vertical gap of at most ``gap`` rows between two of its pixels filled.
+
+    A transverse road marking (a zebra crossing's stripes, a stop line, text painted across the lane)
+    stops every column that crosses it at its edges, a few rows of blocking pixels each, and the road
+    goes on above it: with the gaps bridged a column climbs over the marking's edges (a closing along
+    the columns: a running max over gap + 1 rows, then a running min). Edges that run up the image
+    (lane markings, the sides of a vehicle) block a column over many rows and stay.
+
+    Args:
+        region: (H, W) float 0/1 growth conditions; gap: rows, even.
+    Returns:
+        (H, W) float 0/1, ≥ region.
+    """
+    radius = gap // 2
+    x = region.reshape(1, 1, region.shape[0], region.shape[1])
+    grown = F.max_pool2d(x, (2 * radius + 1, 1), stride=1, padding=(radius, 0))
+    closed = -F.max_pool2d(-grown, (2 * radius + 1, 1), stride=1, padding=(radius, 0))
+    return torch.maximum(closed.reshape(region.shape), region)
+
+
+def clean_rows(conditions: torch.Tensor, region: torch.Tensor) -> torch.Tensor:
+    """(W,) float: per column, the row above which its bottom run of ``region`` (the conditions with
+    bridged gaps) holds no bridged pixel, i.e. the highest bridged gap's row (H when none): the
+    rows below it may be a marking's, brighter than the road, and are kept out of the profile."""
+    height = conditions.shape[0]
+    rows = torch.arange(height, dtype=conditions.dtype, device=conditions.device).reshape(-1, 1)
+    in_run = (rows >= column_tops(region)).to(conditions.dtype)
+    bridged = (1.0 - conditions) * in_run
+    return height - (bridged * (height - rows)).amax(dim=0)
+
+
 def widest_band(region: torch.Tensor, slack: int) -> Band:
     """The widest run of adjacent columns that each cross the region from the bottom to its top.
 
@@ -132,8 +171,7 @@ def widest_band(region: torch.Tensor, slack: int) -> Band:
         Band (left, right, top int64; found 0/1).
     """
     height, width = region.shape[0], region.shape[1]
-    rows = torch.arange(1, height + 1, dtype=region.dtype, device=region.device).reshape(-1, 1)
-    top = ((1.0 - region) * rows).amax(dim=0)  # (W,) first row of the bottom run; H: not even row H-1
+    top = column_tops(region)
     region_top = top.min()
     crossing = ((top <= region_top + slack) & (top < height)).to(region.dtype)
     run = torch.cumsum(1.0 - crossing, dim=0).to(torch.int64)  # run number of each crossing column
