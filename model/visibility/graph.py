@@ -186,7 +186,7 @@ def estimate_visibility(
         # No band into the sky: the band of the conditions with the markings' edges bridged.
         over = widest_band(bridge_markings(conditions, h.bridge_gap), h.band_slack)
         strict = band.found * (band.top.to(torch.float32) < v_h_crop - h.above_horizon).to(torch.float32)
-        band = Band(*(torch.where(strict > 0.5, a, b) for a, b in zip(band, over)))
+        band = Band(*(torch.where(strict > 0.5, a, b) for a, b in zip(band, over, strict=True)))
     profile = band_profile(parts.seed_grey, band, h.band_width)
     usable = None
     if strict is not None:
