@@ -27,7 +27,9 @@ The steps, by module:
    best set (its row is the horizon v_h, searched within a few degrees of pitch of the calibrated one);
 5. `region.growth_conditions`: where the road region grown upward from a seed at the bottom may go
    (the graph only needs its band, which is the band of the conditions: no growing);
-6. `region.widest_band`: the widest vertical band crossing the region from bottom to top;
+6. `region.widest_band`: the widest vertical band crossing the region from bottom to top; when none
+   enters the sky, the band of the region with short vertical gaps bridged (`region.bridge_markings`:
+   transverse road markings), whose marking rows stay out of the fits (`koschmieder.marking_rows`);
 7. `koschmieder.band_profile`, `koschmieder.monotone_profile`, `koschmieder.inflection`: the band's
    per-row median, smoothed monotone (an output, `profile`, for the display), the maxima of its
    derivative, a Koschmieder fit (to the medians) per maximum, the best fit's row v_i;
@@ -74,6 +76,7 @@ from .koschmieder import (
     inflection,
     koschmieder_fit,
     lambda_from_horizon,
+    marking_rows,
     monotone_profile,
     running_max_down,
     smooth_rows,
@@ -82,6 +85,7 @@ from .koschmieder import (
 from .region import (
     Band,
     blocking_edges,
+    bridge_markings,
     growth_conditions,
     widest_band,
 )
@@ -104,6 +108,7 @@ __all__ = [
     "VisibilityResult",
     "band_profile",
     "blocking_edges",
+    "bridge_markings",
     "canny_deriche",
     "deriche_gradient",
     "deriche_kernels",
@@ -119,6 +124,7 @@ __all__ = [
     "inflection",
     "koschmieder_fit",
     "lambda_from_horizon",
+    "marking_rows",
     "monotone_profile",
     "non_maximum_suppression",
     "refine_lines",

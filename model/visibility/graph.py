@@ -9,6 +9,7 @@ from typing import NamedTuple
 import torch
 
 from .edges import canny_deriche, deriche_radius
+from .guards import BIG
 from .hough import edge_pixels, hough_accumulator, hough_lines, refine_lines, silent_normals
 from .koschmieder import band_profile, inflection, marking_rows, visibility_from_rows
 from .region import Band, blocking_edges, bridge_markings, growth_conditions, widest_band
@@ -188,13 +189,17 @@ def estimate_visibility(
         strict = band.found * (band.top.to(torch.float32) < v_h_crop - h.above_horizon).to(torch.float32)
         band = Band(*(torch.where(strict > 0.5, a, b) for a, b in zip(band, over, strict=True)))
     profile = band_profile(parts.seed_grey, band, h.band_width)
-    usable = None
+    usable = min_road = None
     if strict is not None:
         # A bridged band's marking rows: out of the fits, and the profile there the darkest row above.
         marking, unmarked = marking_rows(profile, v_h_crop, t(h.marking_contrast))
         marking = marking * (1.0 - strict)
         usable = 1.0 - marking
         profile = profile + marking * (unmarked - profile)
+        # A bridged band may have climbed an object's face (a wall, a vehicle) instead of a marking:
+        # its fit must be physical, R ≥ 0. A strict band keeps any R, as before: on suite drive 18
+        # (63 m) its first frames' fits of R < 0 read 26–31 m, their best fits with R ≥ 0 217 m.
+        min_road = -BIG * strict
     offset = band.found.to(torch.int64) * first  # the frame's columns (0, 0 without a band)
     band = band._replace(left=band.left + offset, right=band.right + offset)
     has_band = band.found
@@ -213,6 +218,7 @@ def estimate_visibility(
         saturated=h.saturated,
         grid=h.fit_grid,
         usable=usable,
+        min_road=min_road,
     )
     # The drawn curve: the band's rows of any band (also one that stays below the horizon), −1 elsewhere
     # (and on the rows above the crop).

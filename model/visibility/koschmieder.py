@@ -201,6 +201,7 @@ def inflection(
     saturated: float | None = None,
     grid: int = 0,
     usable: torch.Tensor | None = None,
+    min_road: torch.Tensor | None = None,
 ) -> Inflection:
     """Step 7: the inflection row v_i of the band's profile.
 
@@ -230,6 +231,7 @@ def inflection(
             height (the whole profile fitted, not only at its steepest rows); the refinement then
             spans the grid's step at the chosen row.
         usable: (H,) 0/1 rows the fits may use (None: every row of the band; `marking_rows`).
+        min_road: () least fitted road luminance R of a kept fit (None: any).
     Returns:
         Inflection (its `curve` is the monotone profile the candidates come from).
     """
@@ -272,8 +274,9 @@ def inflection(
         found_c = torch.cat([found_c, (on_grid < height - 2) & (band.found > 0.5)])
     error, road, airlight = koschmieder_fit(fit, rows_c)
     contrast = airlight - road
-    # A physical fit: fog brighter than the road by min_contrast, and a road luminance not below 0.
-    usable = found_c & (contrast >= min_contrast) & (road >= 0.0)
+    usable = found_c & (contrast >= min_contrast)
+    if min_road is not None:
+        usable = usable & (road >= min_road)
     if max_residual is not None:  # error is a mean square: compare squares (contrast > 0 here)
         usable = usable & (error <= max_residual * max_residual * contrast * contrast)
     usable = usable.to(dtype)

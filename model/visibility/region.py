@@ -114,12 +114,6 @@ def growth_conditions(
     return (similar & start & ~blocking).to(grey.dtype)
 
 
-def column_tops(region: torch.Tensor) -> torch.Tensor:
-    """(W,) float: the first row of each column's bottom run of the region (H: not even row H − 1)."""
-    rows = torch.arange(1, region.shape[0] + 1, dtype=region.dtype, device=region.device).reshape(-1, 1)
-    return ((1.0 - region) * rows).amax(dim=0)
-
-
 def bridge_markings(region: torch.Tensor, gap: int) -> torch.Tensor:
     """The region with every vertical gap of at most ``gap`` rows between two of its pixels filled.
 
@@ -141,17 +135,6 @@ def bridge_markings(region: torch.Tensor, gap: int) -> torch.Tensor:
     return torch.maximum(closed.reshape(region.shape), region)
 
 
-def clean_rows(conditions: torch.Tensor, region: torch.Tensor) -> torch.Tensor:
-    """(W,) float: per column, the row above which its bottom run of ``region`` (the conditions with
-    bridged gaps) holds no bridged pixel, i.e. the highest bridged gap's row (H when none): the
-    rows below it may be a marking's, brighter than the road, and are kept out of the profile."""
-    height = conditions.shape[0]
-    rows = torch.arange(height, dtype=conditions.dtype, device=conditions.device).reshape(-1, 1)
-    in_run = (rows >= column_tops(region)).to(conditions.dtype)
-    bridged = (1.0 - conditions) * in_run
-    return height - (bridged * (height - rows)).amax(dim=0)
-
-
 def widest_band(region: torch.Tensor, slack: int) -> Band:
     """The widest run of adjacent columns that each cross the region from the bottom to its top.
 
@@ -171,7 +154,8 @@ def widest_band(region: torch.Tensor, slack: int) -> Band:
         Band (left, right, top int64; found 0/1).
     """
     height, width = region.shape[0], region.shape[1]
-    top = column_tops(region)
+    rows = torch.arange(1, height + 1, dtype=region.dtype, device=region.device).reshape(-1, 1)
+    top = ((1.0 - region) * rows).amax(dim=0)  # (W,) first row of the bottom run; H: not even row H-1
     region_top = top.min()
     crossing = ((top <= region_top + slack) & (top < height)).to(region.dtype)
     run = torch.cumsum(1.0 - crossing, dim=0).to(torch.int64)  # run number of each crossing column

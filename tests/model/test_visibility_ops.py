@@ -495,3 +495,31 @@ def test_clear_drive_has_no_fog():
     for result, truth in _drive_results(0.0, (0, 30)):
         assert abs(float(result.v_h) - truth["v_h"]) < 3.0
         assert not bool(result.fog) or float(result.d_vis) > 1000.0
+
+
+def test_bridge_markings_climbs_over_transverse_edges_not_along_a_lane_line():
+    region = torch.ones(40, 20)
+    region[20:23, :] = 0.0  # a transverse marking's edge, 3 rows, across every column
+    region[8:10, :] = 0.0  # and its far edge, 2 rows
+    region[5:31, 15] = 0.0  # a lane line's edge running up the image: 26 rows of one column
+    region[28:35, 17:] = 0.0  # 7 rows: more than the gap bridged
+    assert float(V.widest_band(region, 2).found) == 1.0 and int(V.widest_band(region, 2).top) > 20
+    bridged = V.bridge_markings(region, 6)
+    assert bool((bridged >= region).all())
+    assert bool((bridged[20:23, :15] == 1.0).all()) and bool((bridged[8:10, :15] == 1.0).all())
+    assert bool((bridged[5:31, 15] == 0.0).all()) and bool((bridged[28:35, 17:] == 0.0).all())
+    band = V.widest_band(bridged, 2)
+    assert (int(band.left), int(band.right), int(band.top)) == (0, 14, 0)
+
+
+def test_marking_rows_are_the_rows_brighter_than_the_road_above_them():
+    road = koschmieder_profile(60, 5.0, 0.05, 400.0)
+    marked = road.copy()
+    marked[40:45] = 220.0  # a marking's rows near the camera
+    marked[40:45] = np.maximum(marked[40:45], road[39] + 20.0)
+    marked[2] = 60.0  # above the horizon: not a road row
+    marking, unmarked = V.marking_rows(torch.from_numpy(marked), t(5.0), t(10.0))
+    assert np.flatnonzero(marking.numpy()).tolist() == list(range(40, 45))
+    np.testing.assert_allclose(unmarked.numpy()[40:45], road[39], atol=1e-4)
+    clean, same = V.marking_rows(torch.from_numpy(road), t(5.0), t(10.0))
+    assert float(clean.sum()) == 0.0 and np.array_equal(same.numpy(), road)
