@@ -19,6 +19,8 @@ from fogsight.runtime.camera import DEFAULT_CAMERA, Camera  # noqa: E402
 from fogsight.runtime.session import open_session  # noqa: E402
 from fogsight.runtime.spec import VISIBILITY  # noqa: E402
 
+from ..model.markings import painted_across  # noqa: E402
+
 VISIBILITY_OUTPUTS = VISIBILITY.output_names
 CAMERA_INPUTS = VISIBILITY.scalar_keys("camera")
 
@@ -95,6 +97,7 @@ def _frames(height, width):
     yield "fog", camera, SynthDrive(camera, 0.03, 30, seed=7).render(5)[0]
     yield "dense", camera, SynthDrive(camera, 0.09, 30, seed=8, vehicle_m=40.0).render(12)[0]
     yield "clear", camera, SynthDrive(camera, 0.0, 30, seed=9).render(20)[0]
+    yield "marked", camera, painted_across(SynthDrive(camera, 0.03, 30, seed=7).render(5)[0])
     yield "grey", camera, np.full((height, width, 3), 128, np.uint8)
 
 

@@ -17,6 +17,7 @@ from fogsight.runtime import physics  # noqa: E402
 from fogsight.runtime.camera import DEFAULT_CAMERA  # noqa: E402
 
 from ..oracles.region_growing import grow_region  # noqa: E402
+from .markings import painted_across  # noqa: E402
 
 
 def t(value) -> torch.Tensor:
@@ -523,3 +524,15 @@ def test_marking_rows_are_the_rows_brighter_than_the_road_above_them():
     np.testing.assert_allclose(unmarked.numpy()[40:45], road[39], atol=1e-4)
     clean, same = V.marking_rows(torch.from_numpy(road), t(5.0), t(10.0))
     assert float(clean.sum()) == 0.0 and np.array_equal(same.numpy(), road)
+
+
+@pytest.mark.parametrize("k", [0.03, 0.06])
+def test_band_climbs_over_transverse_markings(k):
+    frame = torch.from_numpy(painted_across(SynthDrive(DEFAULT_CAMERA, k, 30, seed=7).render(5)[0]))
+    cam = camera_tensors()
+    with torch.no_grad():
+        stopped = V.estimate_visibility(frame, *cam, hyper=V.Hyper(bridge_gap=0))
+        bridged = V.estimate_visibility(frame, *cam)
+    assert not bool(stopped.valid) and int(stopped.band_top) > 300  # the stop line's edges stop it
+    assert bool(bridged.valid) and int(bridged.band_top) < float(bridged.v_h)
+    assert abs(float(bridged.d_vis) / (3.0 / k) - 1.0) < 0.03
