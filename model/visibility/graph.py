@@ -189,12 +189,12 @@ def estimate_visibility(
         strict = band.found * (band.top.to(torch.float32) < v_h_crop - h.above_horizon).to(torch.float32)
         band = Band(*(torch.where(strict > 0.5, a, b) for a, b in zip(band, over, strict=True)))
     profile = band_profile(parts.seed_grey, band, h.band_width)
-    usable = min_road = None
+    used_rows = min_road = None
     if strict is not None:
         # A bridged band's marking rows: out of the fits, and the profile there the darkest row above.
         marking, unmarked = marking_rows(profile, v_h_crop, t(h.marking_contrast))
         marking = marking * (1.0 - strict)
-        usable = 1.0 - marking
+        used_rows = 1.0 - marking
         profile = profile + marking * (unmarked - profile)
         # A bridged band may have climbed an object's face (a wall, a vehicle) instead of a marking:
         # its fit must be physical, R ≥ 0. A strict band keeps any R, as before: on suite drive 18
@@ -217,7 +217,7 @@ def estimate_visibility(
         tone_gamma=tone_gamma,
         saturated=h.saturated,
         grid=h.fit_grid,
-        usable=usable,
+        used_rows=used_rows,
         min_road=min_road,
     )
     # The drawn curve: the band's rows of any band (also one that stays below the horizon), −1 elsewhere

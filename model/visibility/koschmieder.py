@@ -200,7 +200,7 @@ def inflection(
     tone_gamma: torch.Tensor | None = None,
     saturated: float | None = None,
     grid: int = 0,
-    usable: torch.Tensor | None = None,
+    used_rows: torch.Tensor | None = None,
     min_road: torch.Tensor | None = None,
 ) -> Inflection:
     """Step 7: the inflection row v_i of the band's profile.
@@ -230,7 +230,7 @@ def inflection(
         grid: candidates added on a geometric grid of v_c − v_h from 0.5 rows to the frame
             height (the whole profile fitted, not only at its steepest rows); the refinement then
             spans the grid's step at the chosen row.
-        usable: (H,) 0/1 rows the fits may use (None: every row of the band; `marking_rows`).
+        used_rows: (H,) 0/1 rows the fits may use (None: every row of the band; `marking_rows`).
         min_road: () least fitted road luminance R of a kept fit (None: any).
     Returns:
         Inflection (its `curve` is the monotone profile the candidates come from).
@@ -239,8 +239,8 @@ def inflection(
     dtype = profile.dtype
     rows = torch.arange(height, dtype=dtype, device=profile.device)
     weight = (rows >= band.top.to(dtype)).to(dtype)
-    if usable is not None:
-        weight = weight * usable
+    if used_rows is not None:
+        weight = weight * used_rows
     if saturated is not None:
         weight = weight * (profile < saturated).to(dtype)
     if tone_gamma is not None:
