@@ -204,6 +204,24 @@ class FogPipeline:
         except Exception as failed:  # onnxruntime failing on one frame must not end the drive
             reason = f"the visibility graph failed: {first_line(failed)}"
             return self._bad(index, t_s, reason, dropped, arrived)
+        return self.advance(index, t_s, outputs, frame, note, dropped, arrived)
+
+    def advance(
+        self,
+        index: int,
+        t_s: float,
+        outputs: dict[str, np.ndarray] | str,
+        frame: np.ndarray | None = None,
+        note: str | None = None,
+        dropped: int = 0,
+        arrived: float | None = None,
+    ) -> FrameResult:
+        """`process` after the graph: the frame's graph ``outputs`` (or the daylight check's reason
+        for not measuring it) through the tracker, the hold and the dehazing (of ``frame``). A
+        diagnostic replays recorded outputs through it (tests/export/measure_suite_bias.py)."""
+        arrived = self.clock.now() if arrived is None else arrived
+        if isinstance(outputs, str):
+            return self._bad(index, t_s, outputs, dropped, arrived, "no_estimate")
         estimate = frame_visibility(outputs, self.estimator.min_vp_lines)
         tracked = self.tracker.integrate(estimate)
         self._last = tracked

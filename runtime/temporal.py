@@ -120,17 +120,23 @@ class AdvisoryHold:
     class and speed do not flicker from frame to frame.
 
     Advisories are ranked by their speed (no limit ranks above any limit), then by the fog class
-    (denser ranks lower). A step down (fog onset, denser fog, a lower speed) is taken only when every
-    frame of the last ``confirm_s`` seconds ranked below the shown advisory; it goes to the median
-    rank of those frames (the less severe of the two middle ones), so a frame that disagrees with its
-    neighbours is rejected, never held, and a thickening fog is followed within about confirm_s.
-    The shown advisory rises to the lowest-ranked advisory of the last ``hold_s`` seconds only once
-    its own frame has left that window, and only when the speed rises
-    by more than ``margin`` (a fraction) or the class changes — so noise of a few per cent in the
-    visibility does not move the speed up and down. Time is the frames' time, so dropped frames do
-    not stretch the hold or the confirmation. ``initial`` is shown until a first step is confirmed
-    (without it, the first frame's advisory is shown at once).
+    (denser ranks lower). A step down (fog onset, denser fog, a lower speed) is taken once the median
+    rank of the frames of the last ``confirm_s`` seconds (the less severe of the two middle ones; at
+    least 3 frames, and not before the hold has seen ``confirm_s`` of frames) ranks below the shown
+    advisory, and goes to that median frame's advisory: more than half of the last ``confirm_s`` must
+    agree, so a frame that disagrees with its neighbours is rejected, never held, and a thickening fog
+    (or an onset whose first frames said otherwise) is followed within about half of ``confirm_s``.
+    A frame of the shown class whose speed is within ``margin`` (a fraction) of the shown one is shown
+    with its own figures (its estimate, range and bound), the shown speed staying the reference: the
+    hold would not move for it, and the figures are the newest evidence. The shown advisory rises to
+    the lowest-ranked advisory of the last ``hold_s`` seconds only once its own frame has left that
+    window, and only when the speed rises by more than ``margin`` or the class changes — so noise of a
+    few per cent in the visibility does not move the speed up and down by more than that. Time is the
+    frames' time, so dropped frames do not stretch the hold or the confirmation. ``initial`` is shown
+    until a first step is confirmed (without it, the first frame's advisory is shown at once).
     """
+
+    MIN_CONFIRM_FRAMES = 3  # a median of fewer frames is no confirmation across frames
 
     def __init__(self, hold_s: float = 3.0, margin: float = 0.05, confirm_s: float = 0.5, initial=None):
         for value in (hold_s, margin, confirm_s):
@@ -142,17 +148,26 @@ class AdvisoryHold:
         self.margin = float(margin)
         self.confirm_s = float(confirm_s)
         self._recent: deque = deque()  # (t_s, rank, advisory) over the last max(hold_s, confirm_s)
+        # (t_s, rank, advisory) of the shown advisory: t_s when its rank was set, the rank the reference
         self._shown = None if initial is None else (-math.inf, self.rank(initial), initial)
-        self._below_since: float | None = None  # since when every frame has ranked below the shown one
+        self._start: float | None = None  # the first frame's time
 
     @staticmethod
     def rank(advisory) -> tuple[float, int]:
         speed = math.inf if advisory.speed_ms is None else advisory.speed_ms
         return speed, -_DENSITY.index(advisory.category.value)
 
+    def _alike(self, rank: tuple[float, int], advisory) -> bool:
+        """The shown class and a speed within ``margin`` of the shown one (both none: alike)."""
+        shown_rank, shown = self._shown[1], self._shown[2]
+        if advisory.category != shown.category or math.isinf(rank[0]) or math.isinf(shown_rank[0]):
+            return advisory.category == shown.category and rank[0] == shown_rank[0]
+        return abs(rank[0] - shown_rank[0]) <= self.margin * shown_rank[0]
+
     def update(self, t_s: float, advisory):
         """Feed the frame's advisory (at time t_s, s); returns the advisory to show."""
         entry = (float(t_s), self.rank(advisory), advisory)
+        self._start = entry[0] if self._start is None else self._start
         self._recent.append(entry)
         while self._recent[0][0] < entry[0] - max(self.hold_s, self.confirm_s):
             self._recent.popleft()
@@ -160,20 +175,18 @@ class AdvisoryHold:
         if shown is None:
             self._shown = entry
             return advisory
-        if entry[1] < shown[1]:
-            if self._below_since is None:
-                self._below_since = entry[0]
-            if entry[0] - self._below_since >= self.confirm_s:  # confirmed: the median of them
-                since = sorted(
-                    (e for e in self._recent if e[0] >= self._below_since), key=lambda e: (e[1], e[0])
-                )
-                chosen = since[len(since) // 2]
+        if self._alike(entry[1], advisory):  # the frame's own figures; the shown rank stays the reference
+            self._shown = (shown[0], shown[1], advisory)
+            return advisory
+        window = [e for e in self._recent if e[0] >= entry[0] - self.confirm_s]
+        confirmable = self.confirm_s == 0 or len(window) >= self.MIN_CONFIRM_FRAMES
+        if entry[0] - self._start >= self.confirm_s and confirmable:
+            chosen = sorted(window, key=lambda e: (e[1], e[0]))[len(window) // 2]
+            if chosen[1] < shown[1]:  # confirmed: more than half of the last confirm_s rank below
                 self._shown = (entry[0], chosen[1], chosen[2])  # the hold counts from now
-                self._below_since = None
-            return self._shown[2]
-        self._below_since = None
-        if entry[1] == shown[1]:  # the same speed and class: show the frame's own figures (its bound)
-            self._shown = (shown[0], entry[1], entry[2])
+                return chosen[2]
+        if entry[1] < shown[1]:  # below, not yet confirmed
+            return shown[2]
         recent = [e for e in self._recent if e[0] >= entry[0] - self.hold_s]
         lowest = min(recent, key=lambda e: (e[1], -e[0]))  # the newest of the lowest rank
         if shown[0] < entry[0] - self.hold_s and lowest[1] > shown[1]:

@@ -91,6 +91,13 @@ def run_drive(
     spec = draw_drive(seed, index, frames) if spec is None else spec
     drive = SceneDrive(spec, frames)
     pipeline = FogPipeline(spec.camera, _estimator(str(model)), threads=1)
+    records = [pipeline.process(i, i / 25.0, drive.render(i)[0]).record for i in range(frames)]
+    return score_drive(spec, records, settle)
+
+
+def score_drive(spec: DriveSpec, records: list, settle: int = SUITE_SETTLE) -> dict:
+    """A drive's records (`FrameRecord`, one per frame) → its scores, as `run_drive` documents."""
+    frames = len(records)
     truth = spec.visibility_m
     shown_m = []
     estimates, counts = (
@@ -109,9 +116,7 @@ def run_drive(
             0,
         ),
     )
-    for i in range(frames):
-        rgb, _ = drive.render(i)
-        record = pipeline.process(i, i / 25.0, rgb).record
+    for i, record in enumerate(records):
         if i < settle:
             continue
         shown = None

@@ -32,6 +32,7 @@ import argparse
 import dataclasses
 import json
 import math
+import pickle
 import statistics
 from concurrent.futures import ProcessPoolExecutor
 
@@ -41,13 +42,18 @@ from fogsight.export.cli import export_on_demand
 from fogsight.export.evaluation.suite import (
     SUITE_FRAMES,
     SUITE_SETTLE,
+    UNSAFE_RATIO,
     distance_bin,
     print_summary,
     run_drive,
+    score_drive,
     summarise,
 )
+from fogsight.export.evaluation.suite import _estimator as suite_estimator
 from fogsight.mobile_stub.scenes import DISTANCE_BINS_M, SceneDrive, draw_drive
 from fogsight.runtime.camera import Camera
+from fogsight.runtime.daylight import daylight_problem
+from fogsight.runtime.frames import conform_frame
 from fogsight.runtime.models import resolve_model, set_exporter
 from fogsight.runtime.pipeline import FogPipeline
 from fogsight.runtime.visibility import VisibilityEstimator
@@ -194,10 +200,39 @@ def main() -> None:
     parser.add_argument("--only", default=None, help="with --ablation: comma-separated names of ABLATIONS")
     parser.add_argument("--with", dest="variant", default="as drawn", help="one of ABLATIONS, applied")
     parser.add_argument("--suite", action="store_true", help="the suite's table instead (every drive)")
+    parser.add_argument(
+        "--replay",
+        default=None,
+        help="a --record file through today's tracker and hold: the table and the unsafe frames' causes",
+    )
+    parser.add_argument(
+        "--record", default=None, help="pickle every drive's per-frame graph outputs to this file"
+    )
     args = parser.parse_args()
     set_exporter(export_on_demand)  # a missing cached model is exported first, as `fogsight` does
     model = str(resolve_model("visibility", args.model))
     indices = [int(i) for i in args.indices.split(",")] if args.indices else range(args.count)
+    if args.replay:
+        with open(args.replay, "rb") as f:
+            recorded = pickle.load(f)
+        drives = recorded["drives"]
+        if args.indices:
+            drives = [d for d in drives if d["spec"].index in set(indices)]
+        with ProcessPoolExecutor(args.workers) as pool:
+            replayed = list(pool.map(replay_job, [(d, model) for d in drives]))
+        scores = [s for s, _ in replayed]
+        print(f"the suite's table replayed from {args.replay} (the drives {recorded['variant']!r}):")
+        print_summary(summarise(scores))
+        fog_frames = sum(s["frames"] for s in scores if not s["clear"])
+        print_causes([u for _, found in replayed for u in found], fog_frames)
+        return
+    if args.record:
+        with ProcessPoolExecutor(args.workers) as pool:
+            jobs = [(args.seed, i, model, args.variant) for i in indices]
+            recorded = list(pool.map(record_drive, jobs))
+        with open(args.record, "wb") as out:
+            pickle.dump({"seed": args.seed, "variant": args.variant, "drives": recorded}, out)
+        return
     if args.suite:
         with ProcessPoolExecutor(args.workers) as pool:
             jobs = [(args.seed, i, model, args.variant) for i in indices]
@@ -347,6 +382,109 @@ def print_ablation(drives: list[dict], names: tuple[str, ...]) -> None:
             px, err = _median(d[n][0] for d in group), _median(d[n][1] for d in group)
             cells.append(f"{_fmt(px)} {_fmt(err, 100, '%')}")
         print(f"  {label:<8}" + "".join(f" {c:>22}" for c in cells))
+
+
+# -- recorded graph outputs (--record FILE), replayed through the temporal logic -----------------------
+
+
+def record_drive(job: tuple) -> dict:
+    """One drive (clear ones too) with the variant ``name`` → its spec and, per frame, the graph's raw
+    outputs or the daylight check's reason (the frame is then not measured): what `FogPipeline.process`
+    computes before the temporal filters, so the tracker and the hold can be replayed without rendering."""
+    seed, index, model, name = job
+    spec = _ablated(draw_drive(seed, index, SUITE_FRAMES), name)
+    drive = SceneDrive(spec, SUITE_FRAMES)
+    estimator = suite_estimator(model).with_camera(spec.camera)
+    frames = []
+    for i in range(SUITE_FRAMES):
+        rgb, _ = drive.render(i)
+        frame, _ = conform_frame(rgb, spec.camera)
+        problem = daylight_problem(frame)
+        frames.append(problem if problem is not None else estimator.run(frame))
+    return {"spec": spec, "frames": frames}
+
+
+def frame_verdict(estimate, height: int) -> str:
+    """What one integrated frame says: "fog" (an inflection point below the horizon), "above" (one at
+    or above it), "sky" (a band into the sky without one), "below" (a band stopping below the
+    horizon) or "none" (no band)."""
+    if estimate.valid:
+        return "fog" if estimate.fog else "above"
+    if estimate.band_top >= height - 1:
+        return "none"
+    return "sky" if estimate.band_top <= estimate.v_h else "below"
+
+
+# Causes of an unsafe settled frame (`unsafe_causes`), in the order they are tested.
+CAUSES = (
+    "estimate: the hold's stale figure",
+    "estimate: the tracker's window",
+    "estimate: the frame's fit",
+    "no fog: the hold's stale 'no fog'",
+    "no fog: unresolvable (v_i − v_h < 3 px)",
+    "no fog: tracked inflection at or above the horizon",
+    "no fog: bands into the sky without an inflection point",
+    "no fog: bands stopping below the horizon",
+    "no fog: inflection points at or above the horizon",
+)
+
+
+def replay_drive(recorded: dict, model: str, settle: int = SUITE_SETTLE) -> tuple[dict, list[tuple]]:
+    """A recorded drive through `FogPipeline.advance` (today's tracker and hold) → its suite scores
+    (`score_drive`, as `run_drive` gives them) and per unsafe settled frame (frame, cause, drive)."""
+    spec = recorded["spec"]
+    pipeline = FogPipeline(spec.camera, suite_estimator(model), threads=1)
+    window = pipeline.tracker.separation._values.maxlen
+    verdicts, records, unsafe = [], [], []
+    for i, outputs in enumerate(recorded["frames"]):
+        result = pipeline.advance(i, i / 25.0, outputs)
+        records.append(result.record)
+        if not isinstance(outputs, str):
+            verdicts.append(frame_verdict(result.tracked.frame, spec.height))
+        r, truth = result.record, spec.visibility_m
+        shown = r.visibility_m if r.visibility_m is not None else r.visibility_at_least_m
+        if i < settle or shown is None or shown <= UNSAFE_RATIO * truth:
+            continue
+        unsafe.append((i, unsafe_cause(result, verdicts[-window:], truth), spec.index))
+    return score_drive(spec, records, settle), unsafe
+
+
+def unsafe_cause(result, verdicts: list[str], truth: float) -> str:
+    """Why the frame's shown advisory (an estimate or a bound above 1.2 × ``truth``) is unsafe: see
+    CAUSES. ``verdicts``: `frame_verdict` of the frames in the tracker's window."""
+    tracked, over = result.tracked, UNSAFE_RATIO * truth
+    if result.record.visibility_m is not None:
+        if tracked.visibility_m is None or tracked.visibility_m <= over:
+            return CAUSES[0]
+        own = tracked.frame.d_vis_m
+        return CAUSES[2] if own is not None and own > over else CAUSES[1]
+    if tracked.visibility_m is not None and tracked.advisory.visibility_m is not None:
+        return CAUSES[3]
+    if tracked.inflection_row is not None:
+        return CAUSES[4] if tracked.inflection_row > tracked.horizon_row else CAUSES[5]
+    if not tracked.measured:
+        return CAUSES[3]
+    evidence = {v: verdicts.count(v) for v in ("sky", "below", "above")}
+    kind = max(evidence, key=evidence.get)
+    return {"sky": CAUSES[6], "below": CAUSES[7], "above": CAUSES[8]}[kind]
+
+
+def replay_job(job: tuple) -> tuple[dict, list[tuple]]:
+    recorded, model = job
+    return replay_drive(recorded, model)
+
+
+def print_causes(unsafe: list[tuple], settled_fog_frames: int) -> None:
+    total = len(unsafe)
+    print(f"unsafe settled frames: {total} of {settled_fog_frames} fog frames, by cause:")
+    for cause in CAUSES:
+        hits = [u for u in unsafe if u[1] == cause]
+        if hits:
+            drives = sorted({u[2] for u in hits})
+            print(
+                f"  {cause:<58} {len(hits):4d} ({100 * len(hits) / settled_fog_frames:4.1f} % of fog frames)"
+                f"  drives {','.join(map(str, drives))}"
+            )
 
 
 if __name__ == "__main__":

@@ -197,9 +197,11 @@ def test_a_lower_speed_applies_at_once_a_higher_one_after_the_hold(visibility_mo
         measured_classes.append(result.tracked.advisory.category.value)
     assert shown[0] == measured[0]
     for i in range(len(ks)):
-        # Never above what the last hold_s of frames measured: a higher speed only once it has held.
+        # Never above what the last hold_s of frames measured but by the hold's margin (a frame within
+        # it of the shown reference speed is shown with its own figures; that reference is within it of
+        # the lowest frame): a higher speed only once it has held.
         window = [m for m, t in zip(measured, times, strict=True) if times[i] - 1.0 <= t <= times[i]]
-        assert shown[i] <= min(window) + 1e-9
+        assert shown[i] <= min(window) * (1 + app.hold.margin) ** 2 + 1e-9
         if i and measured[i] < shown[i - 1]:
             assert shown[i] == measured[i]  # lower: at once
     assert classes[:5] == ["very_dense"] * 5 and classes[-1] == "dense"
@@ -263,11 +265,12 @@ def test_fog_onset_is_shown_only_after_half_a_second_of_consistent_frames(visibi
     records = [app.process(i, i / 25, frame).record for i, frame in enumerate(frames)]
     assert all(r.status == "ok" for r in records)
     shown = [r.category for r in records]
-    # The tracked estimate exists from the 3rd frame (t = 0.08 s); the hold confirms it over 0.5 s.
+    # The tracked estimate exists from the 3rd frame (t = 0.08 s); the hold confirms it once it has
+    # seen 0.5 s of frames and more than half of the last 0.5 s (11 of its 13 frames) measured fog.
     first = next(i for i, r in enumerate(records) if r.fog)
     assert first == 2
-    assert shown[: first + 13] == ["unknown"] * (first + 13)  # 0.5 s = 12.5 frame intervals
-    assert set(shown[first + 13 :]) <= {"dense", "very_dense"} and shown[-1] in ("dense", "very_dense")
+    assert shown[:13] == ["unknown"] * 13  # t = 0.52 s: the first frame after 0.5 s
+    assert set(shown[13:]) <= {"dense", "very_dense"} and shown[-1] in ("dense", "very_dense")
 
 
 def test_one_foggy_frame_in_a_clear_drive_never_sets_the_advisory(visibility_model):
@@ -276,9 +279,9 @@ def test_one_foggy_frame_in_a_clear_drive_never_sets_the_advisory(visibility_mod
     app = FogPipeline(SMALL, visibility_model, threads=1)
     records = [app.process(i, i / 25, frame).record for i, frame in enumerate(frames)]
     # "unknown" until 3 frames said "no fog" and 0.5 s confirmed it; never a fog class.
-    assert [r.category for r in records] == ["unknown"] * 15 + ["none"] * (len(records) - 15)
+    assert [r.category for r in records] == ["unknown"] * 13 + ["none"] * (len(records) - 13)
     assert all(r.speed_ms is None for r in records)
-    assert all(r.visibility_at_least_m is not None for r in records[15:])  # how far the camera sees
+    assert all(r.visibility_at_least_m is not None for r in records[13:])  # how far the camera sees
 
 
 def test_a_clear_drive_says_no_fog_with_how_far_the_camera_resolves(visibility_model):

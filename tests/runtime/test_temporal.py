@@ -120,16 +120,16 @@ def test_no_flicker_between_two_classes_alternating_frame_by_frame():
     assert {a.speed_ms for a in shown} == {DENSE.speed_ms}
 
 
-def test_noise_within_the_margin_does_not_move_the_speed_up():
+def test_within_the_margin_the_frames_figures_are_shown_but_the_reference_does_not_move():
     hold = AdvisoryHold(hold_s=0.5, margin=0.05, confirm_s=0.0)
-    base = advise(80.0)
-    slightly_more = advise(82.0)  # +2.5 % visibility, ~1 % speed, the same class
-    assert slightly_more.category == base.category
-    assert slightly_more.speed_ms < base.speed_ms * 1.05
-    shown = shown_speeds(hold, [base] + [slightly_more] * 20)
-    assert set(shown) == {base.speed_ms}
+    base, near, far = advise(80.0), advise(82.0), advise(86.0)  # the same class
+    assert base.category == near.category == far.category
+    assert base.speed_ms < near.speed_ms < base.speed_ms * 1.05 < far.speed_ms < near.speed_ms * 1.05
+    shown = [hold.update(i * STEP, a) for i, a in enumerate([base, near, far, far, far])]
+    # near is within the margin of base: its own figures. far is not (of base, the reference, though it
+    # is of near): it rises only once the hold has passed and near has left the window.
+    assert [a.visibility_m for a in shown] == [80.0, 82.0, 82.0, 82.0, 86.0]
     clearly_more = advise(95.0)  # beyond the margin: rises after the hold
-    assert clearly_more.speed_ms > base.speed_ms * 1.05
     assert hold.update(30.0, clearly_more) is clearly_more  # the last lower frame left long ago
 
 
@@ -190,10 +190,18 @@ def test_one_frame_of_fog_never_sets_the_advisory():
     assert all(a is CLEAR for a in shown)
 
 
-def test_fog_onset_is_shown_after_half_a_second_of_consistent_frames():
+def test_fog_onset_is_shown_once_most_of_the_last_half_second_agrees():
     hold = AdvisoryHold(hold_s=3.0, confirm_s=0.5, initial=CLEAR)
-    shown = shown_speeds(hold, [CLEAR] * 2 + [DENSE] * 6)  # dense from t = 0.5 s, frames every 0.25 s
-    assert shown == [None] * 4 + [DENSE.speed_ms] * 4  # confirmed at 1.0 s, by 3 frames over 0.5 s
+    shown = [hold.update(i * FRAME, a) for i, a in enumerate([CLEAR] * 20 + [DENSE] * 20)]
+    # The last 0.5 s holds 17 frames: dense from the 9th dense frame (t = 0.875 s), the median of them.
+    assert shown.index(DENSE) == 20 + 8 and all(a is DENSE for a in shown[28:])
+    assert all(a is CLEAR for a in shown[:28])
+
+
+def test_the_onset_waits_for_half_a_second_of_frames():
+    hold = AdvisoryHold(hold_s=3.0, confirm_s=0.5, initial=CLEAR)
+    shown = [hold.update(i * FRAME, DENSE) for i in range(20)]
+    assert shown.index(DENSE) == 16  # t = 0.5 s
 
 
 def test_an_outlier_within_the_confirming_frames_is_rejected_not_taken():
@@ -204,19 +212,28 @@ def test_an_outlier_within_the_confirming_frames_is_rejected_not_taken():
     assert {a.category.value for a in shown[round(0.5 / FRAME) :]} == {"dense"}  # never very dense
 
 
-def test_a_step_down_needs_every_frame_of_the_confirmation():
+def test_a_step_down_needs_more_than_half_of_the_confirmation():
     hold = AdvisoryHold(hold_s=1.0, confirm_s=0.5, initial=MODERATE)
-    sequence = ([DENSE] * 8 + [MODERATE]) * 10  # a moderate frame every 0.28 s breaks each run
+    sequence = ([DENSE] * 8 + [MODERATE] * 9) * 5  # dense on 8 of every 17 frames (0.5 s): never
     shown = [hold.update(i * FRAME, a) for i, a in enumerate(sequence)]
     assert all(a is MODERATE for a in shown)
-    again = [hold.update(90 * FRAME + i * FRAME, DENSE) for i in range(1, 20)]
-    assert again.index(DENSE) == round(0.5 / FRAME)  # 0.5 s after the run began (its 17th frame)
+    start = len(sequence)
+    again = [hold.update((start + i) * FRAME, DENSE) for i in range(20)]
+    assert again.index(DENSE) == 8  # the 9th dense frame of the last 17
 
 
 def test_confirmation_counts_time_so_dropped_frames_do_not_stretch_it():
     hold = AdvisoryHold(hold_s=3.0, confirm_s=0.5, initial=CLEAR)
-    assert hold.update(0.0, DENSE) is CLEAR
-    assert hold.update(0.6, DENSE) is DENSE  # the frames between were dropped
+    shown = [hold.update(t, DENSE) for t in (0.0, 0.3, 0.45, 0.55)]  # the frames between were dropped
+    assert shown == [CLEAR, CLEAR, CLEAR, DENSE]
+
+
+def test_one_frame_after_a_gap_does_not_confirm_alone():
+    hold = AdvisoryHold(hold_s=3.0, confirm_s=0.5, initial=CLEAR)
+    assert hold.update(0.0, CLEAR) is CLEAR
+    assert hold.update(2.0, DENSE) is CLEAR  # the only frame of the last 0.5 s
+    assert hold.update(2.1, DENSE) is CLEAR  # two: not yet a median across frames
+    assert hold.update(2.2, DENSE) is DENSE
 
 
 def test_without_an_initial_advisory_the_first_frame_is_shown():
