@@ -209,10 +209,14 @@ function median(values) {
 // Lexicographic comparison of [speed, -density] ranks.
 const compareRank = (a, b) => (a[0] !== b[0] ? (a[0] < b[0] ? -1 : 1) : a[1] - b[1]);
 
-/** The advisory shown: a step down (fog onset, denser fog, a lower speed) once every frame of the
- * last confirm_s ranked below the shown one, to the median of those frames; a higher one only after
- * it has held for hold_s (and rises by more than margin, or changes the class). */
+/** The advisory shown: a step down (fog onset, denser fog, a lower speed) once the median of the
+ * frames of the last confirm_s (at least 3, after confirm_s of frames) ranks below the shown one, to
+ * that median frame's; a frame of the shown class within margin of the shown speed with its own
+ * figures (the shown speed stays the reference); a higher one only after it has held for hold_s (and
+ * rises by more than margin, or changes the class). */
 export class AdvisoryHold {
+  static MIN_CONFIRM_FRAMES = 3; // a median of fewer frames is no confirmation across frames
+
   constructor(holdS = 3.0, { margin = 0.05, confirmS = 0.5, initial = null } = {}) {
     for (const value of [holdS, margin, confirmS]) {
       if (!(value >= 0 && Number.isFinite(value))) {
@@ -224,15 +228,25 @@ export class AdvisoryHold {
     this.confirmS = confirmS;
     this.recent = []; // [t, rank, advisory] over the last max(hold_s, confirm_s)
     this.shown = initial === null ? null : [-Infinity, AdvisoryHold.rank(initial), initial];
-    this.belowSince = null; // since when every frame has ranked below the shown one
+    this.start = null; // the first frame's time
   }
 
   static rank(adv) {
     return [adv.speed_ms === null ? Infinity : adv.speed_ms, -DENSITY.indexOf(adv.category)];
   }
 
+  /** The shown class and a speed within margin of the shown one (both none: alike). */
+  alike(rank, adv) {
+    const [shownRank, shown] = [this.shown[1], this.shown[2]];
+    if (adv.category !== shown.category || !Number.isFinite(rank[0]) || !Number.isFinite(shownRank[0])) {
+      return adv.category === shown.category && rank[0] === shownRank[0];
+    }
+    return Math.abs(rank[0] - shownRank[0]) <= this.margin * shownRank[0];
+  }
+
   update(tS, adv) {
     const entry = [tS, AdvisoryHold.rank(adv), adv];
+    if (this.start === null) this.start = entry[0];
     this.recent.push(entry);
     while (this.recent[0][0] < entry[0] - Math.max(this.holdS, this.confirmS)) this.recent.shift();
     const shown = this.shown;
@@ -240,22 +254,21 @@ export class AdvisoryHold {
       this.shown = entry;
       return adv;
     }
-    if (compareRank(entry[1], shown[1]) < 0) {
-      if (this.belowSince === null) this.belowSince = entry[0];
-      if (entry[0] - this.belowSince >= this.confirmS) {
-        // Confirmed: the median of the confirming frames (the less severe of the two middle ones).
-        const since = this.recent
-          .filter((e) => e[0] >= this.belowSince)
-          .sort((a, b) => compareRank(a[1], b[1]) || a[0] - b[0]);
-        const chosen = since[Math.floor(since.length / 2)];
-        this.shown = [entry[0], chosen[1], chosen[2]]; // the hold counts from now
-        this.belowSince = null;
-      }
-      return this.shown[2];
+    if (this.alike(entry[1], adv)) {
+      this.shown = [shown[0], shown[1], adv]; // the frame's own figures; the shown rank stays the reference
+      return adv;
     }
-    this.belowSince = null;
-    // The same speed and class: show the frame's own figures (its bound).
-    if (compareRank(entry[1], shown[1]) === 0) this.shown = [shown[0], entry[1], entry[2]];
+    const window = this.recent.filter((e) => e[0] >= entry[0] - this.confirmS);
+    const confirmable = this.confirmS === 0 || window.length >= AdvisoryHold.MIN_CONFIRM_FRAMES;
+    if (entry[0] - this.start >= this.confirmS && confirmable) {
+      window.sort((a, b) => compareRank(a[1], b[1]) || a[0] - b[0]);
+      const chosen = window[Math.floor(window.length / 2)]; // the less severe of the two middle ones
+      if (compareRank(chosen[1], shown[1]) < 0) {
+        this.shown = [entry[0], chosen[1], chosen[2]]; // the hold counts from now
+        return chosen[2];
+      }
+    }
+    if (compareRank(entry[1], shown[1]) < 0) return shown[2]; // below, not yet confirmed
     let lowest = null; // the newest of the lowest rank over the last hold_s
     for (const e of this.recent) {
       if (e[0] < entry[0] - this.holdS) continue;

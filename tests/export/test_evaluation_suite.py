@@ -103,7 +103,16 @@ def test_the_error_plot_is_written(tmp_path):
 # makes today. Deterministic; a change to the estimator moves them, and this test says by how much.
 SLICE = [  # (index, true visibility m, relative error of the settled estimate)
     (16, 32.727, -0.0282),  # a vehicle ahead at 70 m (−16.7 % before the fit on luminance)
-    (93, 23.392, -0.0697),  # (−14.1 % before)
+    (93, 23.392, -0.0907),  # (−14.1 % before the fit on luminance, −7.0 % before the hold's median step)
+]
+# Two 640×480 drives of 30 frames, scored after 16, whose advisory the onset's confirmation used to
+# hold from the drive's first frames: drive 4 at a 46 m estimate (+27 %) on 13 of its 14 settled frames
+# while the tracker read 24–31 m, drive 39 at "no fog" (a bound of 477 m) on all 14 while it read
+# 121–140 m. The hold now steps down to the median of the last 0.5 s once more than half of it ranks
+# below (README "Visibility on roads it was not tuned on").
+HELD = [  # (index, true visibility m, relative error, unsafe settled frames)
+    (4, 36.248, -0.332, 1),
+    (39, 164.649, -0.254, 0),
 ]
 # A clear drive on which the estimator used to find a consistent ~205 m "fog" (a road meeting the sky
 # in a step): its fits on luminance put the inflection point ~2.3 px below the horizon, under what the
@@ -124,3 +133,11 @@ def test_a_fixed_slice_of_the_suite(visibility_model):
     clear = run_drive(0, CLEAR_DRIVE, visibility_model, frames=24, settle=16)
     assert clear["clear"] and clear["unsafe"] == 0
     assert clear["fog_class"] == 0 and clear["no_fog"] == 8 and clear["estimate_m"] is None
+
+
+def test_the_onset_no_longer_holds_the_first_frames_figure(visibility_model):
+    for index, true_m, error, unsafe in HELD:
+        d = run_drive(0, index, visibility_model)
+        assert d["width"] == 640 and d["true_m"] == pytest.approx(true_m, abs=1e-3)
+        assert d["estimate"] == d["frames"] == 14, index  # an estimate on every settled frame
+        assert d["unsafe"] == unsafe and d["relative_error"] == pytest.approx(error, abs=0.01), index
