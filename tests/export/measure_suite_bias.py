@@ -6,7 +6,15 @@ on"): `.venv/bin/python -m tests.export.measure_suite_bias [--count 48] [--seed 
 NAME,NAME]` it renders 4 frames of each fog drive with one departure of the image from the
 estimator's model undone at a time (`ABLATIONS`) and reports the inflection row's error for each;
 `--with NAME` applies one of them to the drives of the decomposition, and with `--suite` the suite's
-whole table (`fogsight eval visibility --suite`) is printed instead.
+whole table (`fogsight eval visibility --suite`) is printed instead. `--record FILE [--with NAME]`
+stores every drive's per-frame graph outputs (the rendering and the graph, the slow part); `--replay
+FILE` runs them through today's tracker and advisory hold (`FogPipeline.advance`, about 2 s for 48
+drives), prints the suite's table (the same as `--suite` on the same graph) and classifies every
+unsafe settled frame by its cause (`CAUSES`): the shown estimate is the hold's stale figure (the
+tracker no longer says so), the tracker's (its window's median, the frame's own fit safe) or the
+frame's own fit too; the shown "no fog" is the hold's (the tracker sees fog, or nothing), the
+tracker's unresolvable inflection point, or its window's "no fog" evidence (bands into the sky
+without an inflection point, bands stopping below the horizon, inflection points at or above it).
 
 d = 3/k with k = 2(v_i − v_h)/λ: an estimate too low is a separation v_i − v_h too large. The
 renderer knows the truth per frame (`SceneDrive.horizon_at`: the pitch with its oscillation, the roll,
@@ -420,7 +428,8 @@ CAUSES = (
     "estimate: the hold's stale figure",
     "estimate: the tracker's window",
     "estimate: the frame's fit",
-    "no fog: the hold's stale 'no fog'",
+    "no fog: the hold's stale 'no fog' (the tracker sees fog)",
+    "no fog: the hold's 'no fog' (the tracker measures nothing)",
     "no fog: unresolvable (v_i − v_h < 3 px)",
     "no fog: tracked inflection at or above the horizon",
     "no fog: bands into the sky without an inflection point",
@@ -461,12 +470,12 @@ def unsafe_cause(result, verdicts: list[str], truth: float) -> str:
     if tracked.visibility_m is not None and tracked.advisory.visibility_m is not None:
         return CAUSES[3]
     if tracked.inflection_row is not None:
-        return CAUSES[4] if tracked.inflection_row > tracked.horizon_row else CAUSES[5]
+        return CAUSES[5] if tracked.inflection_row > tracked.horizon_row else CAUSES[6]
     if not tracked.measured:
-        return CAUSES[3]
+        return CAUSES[4]
     evidence = {v: verdicts.count(v) for v in ("sky", "below", "above")}
-    kind = max(evidence, key=evidence.get)
-    return {"sky": CAUSES[6], "below": CAUSES[7], "above": CAUSES[8]}[kind]
+    kind = max(evidence, key=evidence.get)  # the tracker's "no fog" evidence: its window's verdicts
+    return {"sky": CAUSES[7], "below": CAUSES[8], "above": CAUSES[9]}[kind]
 
 
 def replay_job(job: tuple) -> tuple[dict, list[tuple]]:
