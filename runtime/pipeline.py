@@ -100,7 +100,8 @@ class FogPipeline:
         params: dehazing parameters (W_d, ω, t0) instead of the model's stamped defaults.
         fps: the source's frame rate: the temporal windows are set in seconds through it.
         hold_s: how long a higher speed must hold before it is shown.
-        confirm_s: how long a lower one (fog onset, a step down) must be consistent before it is.
+        confirm_s: the window over which more than half of the frames must rank lower before a lower one
+            (fog onset, a step down) is shown.
         min_valid: frames of the inflection window that must give a value before it counts (default
             3 at 25 fps).
         friction: "wet", "dry" or a coefficient.
