@@ -100,7 +100,8 @@ class FogPipeline:
         params: dehazing parameters (W_d, ω, t0) instead of the model's stamped defaults.
         fps: the source's frame rate: the temporal windows are set in seconds through it.
         hold_s: how long a higher speed must hold before it is shown.
-        confirm_s: how long a lower one (fog onset, a step down) must be consistent before it is.
+        confirm_s: the window over which more than half of the frames must rank lower before a lower one
+            (fog onset, a step down) is shown.
         min_valid: frames of the inflection window that must give a value before it counts (default
             3 at 25 fps).
         friction: "wet", "dry" or a coefficient.
@@ -204,6 +205,24 @@ class FogPipeline:
         except Exception as failed:  # onnxruntime failing on one frame must not end the drive
             reason = f"the visibility graph failed: {first_line(failed)}"
             return self._bad(index, t_s, reason, dropped, arrived)
+        return self.advance(index, t_s, outputs, frame, note, dropped, arrived)
+
+    def advance(
+        self,
+        index: int,
+        t_s: float,
+        outputs: dict[str, np.ndarray] | str,
+        frame: np.ndarray | None = None,
+        note: str | None = None,
+        dropped: int = 0,
+        arrived: float | None = None,
+    ) -> FrameResult:
+        """`process` after the graph: the frame's graph ``outputs`` (or the daylight check's reason
+        for not measuring it) through the tracker, the hold and the dehazing (of ``frame``). A
+        diagnostic replays recorded outputs through it (tests/export/measure_suite_bias.py)."""
+        arrived = self.clock.now() if arrived is None else arrived
+        if isinstance(outputs, str):
+            return self._bad(index, t_s, outputs, dropped, arrived, "no_estimate")
         estimate = frame_visibility(outputs, self.estimator.min_vp_lines)
         tracked = self.tracker.integrate(estimate)
         self._last = tracked
