@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import torch
+import torch.nn.functional as F
 
 from .edges import Edges, _shifted
 from .guards import BIG
@@ -111,6 +112,27 @@ def growth_conditions(
     start = ~last | (window > 0.5).reshape(1, -1)  # the seed columns on the last row
     # Boolean masks (cheaper than float products over the frame), one cast at the end.
     return (similar & start & ~blocking).to(grey.dtype)
+
+
+def bridge_markings(region: torch.Tensor, gap: int) -> torch.Tensor:
+    """The region with every vertical gap of at most ``gap`` rows between two of its pixels filled.
+
+    A transverse road marking (a zebra crossing's stripes, a stop line, text painted across the lane)
+    stops every column that crosses it at its edges, a few rows of blocking pixels each, and the road
+    goes on above it: with the gaps bridged a column climbs over the marking's edges (a closing along
+    the columns: a running max over gap + 1 rows, then a running min). Edges that run up the image
+    (lane markings, the sides of a vehicle) block a column over many rows and stay.
+
+    Args:
+        region: (H, W) float 0/1 growth conditions; gap: rows, even.
+    Returns:
+        (H, W) float 0/1, ≥ region.
+    """
+    radius = gap // 2
+    x = region.reshape(1, 1, region.shape[0], region.shape[1])
+    grown = F.max_pool2d(x, (2 * radius + 1, 1), stride=1, padding=(radius, 0))
+    closed = -F.max_pool2d(-grown, (2 * radius + 1, 1), stride=1, padding=(radius, 0))
+    return torch.maximum(closed.reshape(region.shape), region)
 
 
 def widest_band(region: torch.Tensor, slack: int) -> Band:
