@@ -437,12 +437,12 @@ def _contrast_energy(channels: Tensor) -> Tensor:
     kernel_y = kernel.view(1, 1, _CE_TAP_COUNT, 1).expand(3, 1, _CE_TAP_COUNT, 1).contiguous()
     # The 1e-18 offset of cx (far below anything the threshold lets through) keeps √(cx² + cy²) and its
     # gradient finite where both responses vanish.
-    offset = torch.full((3,), 1e-18, dtype=dtype, device=device)
+    offset = torch.full((8,), 1e-18, dtype=dtype, device=device)
     # Along x, the rows as channels: (B, 3, H, W + 19) viewed as (3BH/8, 8, 1, W + 19), one depthwise
     # convolution of 8 channels (H is a multiple of 8, the patch side).
     rows_x = along_x.reshape(-1, 8, 1, along_x.shape[-1])
     kernel_rows = kernel.view(1, 1, 1, _CE_TAP_COUNT).expand(8, 1, 1, _CE_TAP_COUNT).contiguous()
-    cx = F.conv2d(rows_x, kernel_rows, bias=offset[:1].expand(8), groups=8).reshape(channels.shape)
+    cx = F.conv2d(rows_x, kernel_rows, bias=offset, groups=8).reshape(channels.shape)
     cy = F.conv2d(along_y, kernel_y, groups=3)
     contrast = torch.sqrt(torch.addcmul(cx * cx, cy, cy))
     peak = contrast.amax(dim=(2, 3), keepdim=True)

@@ -160,8 +160,10 @@ class AdvisoryHold:
     def _alike(self, rank: tuple[float, int], advisory) -> bool:
         """The shown class and a speed within ``margin`` of the shown one (both none: alike)."""
         shown_rank, shown = self._shown[1], self._shown[2]
-        if advisory.category != shown.category or math.isinf(rank[0]) or math.isinf(shown_rank[0]):
-            return advisory.category == shown.category and rank[0] == shown_rank[0]
+        if advisory.category != shown.category:
+            return False
+        if math.isinf(rank[0]) or math.isinf(shown_rank[0]):  # no limit: alike only to no limit
+            return rank[0] == shown_rank[0]
         return abs(rank[0] - shown_rank[0]) <= self.margin * shown_rank[0]
 
     def update(self, t_s: float, advisory):

@@ -29,12 +29,13 @@ import numpy as np
 from fogsight.mobile_stub.scenes import DISTANCE_BINS_M, DriveSpec, SceneDrive, draw_drive
 from fogsight.runtime.camera import Camera
 from fogsight.runtime.errors import FogsightError
+from fogsight.runtime.images import read_image
 from fogsight.runtime.models import resolve_model
 from fogsight.runtime.physics import koschmieder
 from fogsight.runtime.pipeline import FogPipeline
 from fogsight.runtime.visibility import VisibilityEstimator
 
-from .visibility import evaluate_frida, frida_camera, frida_depth_m, read_rgb
+from .visibility import evaluate_frida, frida_camera, frida_depth_m
 
 SUITE_FRAMES = 30
 # Frames left out of the scores: the tracker's first valid frames (3 at 25 fps) and the advisory's
@@ -353,7 +354,7 @@ def frida_sweep(estimator: VisibilityEstimator, folder: Path) -> dict[float, lis
     clear = sorted((folder / "clear").glob("*.png"))
     out = {d: [] for d in FRIDA_SWEEP_M}
     for path in clear:
-        rgb = read_rgb(path)
+        rgb = read_image(path)
         depth_m = frida_depth_m(folder / "depth_cm" / path.name.replace("LIma", "Dmap"))
         for d in FRIDA_SWEEP_M:
             out[d].append(estimator(add_fog(rgb, depth_m, 3.0 / d, FRIDA_AIRLIGHT)).d_vis_m)

@@ -19,8 +19,9 @@ import numpy as np
 from fogsight.mobile_stub.synth import K_MAX, SynthDrive
 from fogsight.runtime.camera import DEFAULT_CAMERA, Camera, load_camera
 from fogsight.runtime.errors import FogsightError
+from fogsight.runtime.images import read_image
 from fogsight.runtime.models import resolve_model
-from fogsight.runtime.physics import FOG_CLASS_BOUNDS, fog_category, visibility_from_extinction
+from fogsight.runtime.physics import FOG_CLASS_BOUNDS, fog_category, koschmieder, visibility_from_extinction
 from fogsight.runtime.visibility import VisibilityEstimator, VisibilityTracker
 
 EVAL_KS = (0.01, 0.015, 0.02, 0.03, 0.045, 0.06, 0.09, 0.12, 0.15, 0.0)
@@ -245,19 +246,10 @@ def road_fog(hazy: np.ndarray, clear: np.ndarray, depth_m: np.ndarray) -> tuple[
     i, c, d = grey_hazy[use], grey_clear[use], depth_m[use].astype(np.float64)
 
     def residual(p: np.ndarray) -> np.ndarray:
-        t = np.exp(-p[0] * d)
-        return i - c * t - p[1] * (1.0 - t)
+        return i - koschmieder(c, p[1], p[0], d)
 
     fit = least_squares(residual, [0.03, 230.0], loss="soft_l1", f_scale=5.0, bounds=([1e-4, 0], [1.0, 512]))
     return float(fit.x[0]), float(fit.x[1])
-
-
-def read_rgb(path: Path) -> np.ndarray:
-    """An image file as (H, W, 3) uint8 RGB."""
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise FogsightError(f"{path}: not a readable image")
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
 def frida_depth_m(path: Path) -> np.ndarray:
@@ -278,7 +270,7 @@ def evaluate_frida(estimator: VisibilityEstimator, folder: str | Path) -> list[F
         paths = sorted((folder / name).glob("*.png"))
         estimates, references = [], []
         for path in paths:
-            hazy = read_rgb(path)
+            hazy = read_image(path)
             estimate = estimator(hazy)
             if estimate.d_vis_m is None:
                 continue
@@ -286,7 +278,7 @@ def evaluate_frida(estimator: VisibilityEstimator, folder: str | Path) -> list[F
             number = path.stem.split("-")[-1]
             clear, depth = folder / "clear" / f"LIma-{number}.png", folder / "depth_cm" / f"Dmap-{number}.png"
             if clear.is_file() and depth.is_file():
-                k, _ = road_fog(hazy, read_rgb(clear), frida_depth_m(depth))
+                k, _ = road_fog(hazy, read_image(clear), frida_depth_m(depth))
                 references.append(visibility_from_extinction(k))
             else:
                 references.append(None)

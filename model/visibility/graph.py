@@ -181,21 +181,25 @@ def estimate_visibility(
         t(h.seed_tolerance),
     )
     # The band of the grown region is the band of its conditions (see `widest_band`): no growing.
+
+    def into_sky(b: Band) -> torch.Tensor:  # () 1.0: the band rises above_horizon rows over the horizon
+        return b.found * (b.top.to(torch.float32) < v_h_crop - h.above_horizon).to(torch.float32)
+
     band = widest_band(conditions, h.band_slack)
     strict = None
     if h.bridge_gap > 0:
         # No band into the sky: the band of the conditions with the markings' edges bridged.
         over = widest_band(bridge_markings(conditions, h.bridge_gap), h.band_slack)
-        strict = band.found * (band.top.to(torch.float32) < v_h_crop - h.above_horizon).to(torch.float32)
+        strict = into_sky(band)
         band = Band(*(torch.where(strict > 0.5, a, b) for a, b in zip(band, over, strict=True)))
     profile = band_profile(parts.seed_grey, band, h.band_width)
     used_rows = min_road = None
     if strict is not None:
         # A bridged band's marking rows: out of the fits, and the profile there the darkest row above.
         marking, unmarked = marking_rows(profile, v_h_crop, t(h.marking_contrast))
-        marking = marking * (1.0 - strict)
-        used_rows = 1.0 - marking
-        profile = profile + marking * (unmarked - profile)
+        bridged = 1.0 - strict
+        used_rows = 1.0 - marking * bridged
+        profile = profile + bridged * (unmarked - profile)
         # A bridged band may have climbed an object's face (a wall, a vehicle) instead of a marking:
         # its fit must be physical, R ≥ 0. A strict band keeps any R, as before: on suite drive 18
         # (63 m) its first frames' fits of R < 0 read 26–31 m, their best fits with R ≥ 0 217 m.
@@ -203,7 +207,7 @@ def estimate_visibility(
     offset = band.found.to(torch.int64) * first  # the frame's columns (0, 0 without a band)
     band = band._replace(left=band.left + offset, right=band.right + offset)
     has_band = band.found
-    found = band.found * (band.top.to(torch.float32) < v_h_crop - h.above_horizon).to(torch.float32)
+    found = into_sky(band)
     band = band._replace(found=found)
     knee = inflection(
         profile,

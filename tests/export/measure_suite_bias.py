@@ -59,6 +59,7 @@ from fogsight.export.evaluation.suite import (
 )
 from fogsight.export.evaluation.suite import _estimator as suite_estimator
 from fogsight.mobile_stub.scenes import DISTANCE_BINS_M, SceneDrive, draw_drive
+from fogsight.runtime import physics
 from fogsight.runtime.camera import Camera
 from fogsight.runtime.daylight import daylight_problem
 from fogsight.runtime.frames import conform_frame
@@ -88,7 +89,7 @@ def geometric_inflection(drive: SceneDrive, i: int, column: int) -> float | None
 
 
 def _lam(spec, pitch_deg: float) -> float:
-    return spec.focal_px * spec.mount_height_m / math.cos(math.radians(pitch_deg))
+    return float(physics.lam(spec.focal_px, spec.mount_height_m, math.radians(pitch_deg)))
 
 
 def measure_drive(job: tuple) -> dict | None:

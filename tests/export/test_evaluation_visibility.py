@@ -16,10 +16,10 @@ from fogsight.export.evaluation.visibility import (
     frida_depth_check,
     frida_depth_m,
     parse_ks,
-    read_rgb,
     road_fog,
 )
 from fogsight.runtime.errors import FogsightError
+from fogsight.runtime.images import read_image
 from fogsight.runtime.physics import koschmieder
 from fogsight.runtime.visibility import VisibilityEstimator
 
@@ -126,8 +126,8 @@ def test_road_fog_of_fridas_fogs(frida):
     # The homogeneous fog is the labelled 80 m on every scene; the heterogeneous one is thinner on
     # the road half than its label (the README's FRIDA paragraph).
     def visibility(folder: str, number: str) -> float:
-        hazy = read_rgb(frida / folder / f"{folder[-4:]}-{number}.png")
-        clear = read_rgb(frida / "clear" / f"LIma-{number}.png")
+        hazy = read_image(frida / folder / f"{folder[-4:]}-{number}.png")
+        clear = read_image(frida / "clear" / f"LIma-{number}.png")
         k, _ = road_fog(hazy, clear, frida_depth_m(frida / "depth_cm" / f"Dmap-{number}.png"))
         return 3.0 / k
 
