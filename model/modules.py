@@ -43,8 +43,8 @@ class DehazeFrame(nn.Module):
     """The exported device graph: the camera's uint8 frame in, the restored uint8 frame out.
 
     forward(frame (H, W, 3) uint8 RGB, w_d (), omega (), t0 ()) →
-        restored (H, W, 3) uint8 RGB, transmission (H, W) float32, atmospheric_light (3,) float32,
-        dark_channel (H, W) float32.
+        restored (3, H, W) uint8 RGB planes (the device interleaves them), transmission (H, W) float32,
+        atmospheric_light (3,) float32, dark_channel (H, W) float32.
     """
 
     def __init__(self, dehaze: Dehaze):

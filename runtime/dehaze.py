@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 from typing import NamedTuple
 
+import cv2
 import numpy as np
 
 from .errors import FogsightError
@@ -41,7 +42,9 @@ class Dehazer:
                 f"{self.min_side} px on each side"
             )
         feed = {self.metadata.frame: np.ascontiguousarray(frame), **self._param_feed}
-        return Dehazed(*self.session.run(list(Dehazed._fields), feed))
+        planes, *rest = self.session.run(list(Dehazed._fields), feed)
+        # The graph leaves the restored frame planar: OpenCV interleaves it for the display.
+        return Dehazed(cv2.merge(list(planes)), *rest)
 
 
 def _unique_stem(path: Path, taken: set[str]) -> str:

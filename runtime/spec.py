@@ -123,7 +123,7 @@ DEHAZE = GraphSpec(
         ),
     ),
     outputs=(
-        TensorSpec("restored", ("height", "width", 3), "uint8", "grey levels 0..255", "HWC", "RGB"),
+        TensorSpec("restored", (3, "height", "width"), "uint8", "grey levels 0..255", "CHW", "RGB"),
         _plane("transmission", "fraction of scene radiance reaching the camera"),
         TensorSpec(
             "atmospheric_light", (3,), "float32", "fraction of full scale", channels="RGB", range=(0.0, 1.0)

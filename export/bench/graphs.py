@@ -8,10 +8,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-import onnxruntime as ort
 import torch
 
 from fogsight.export.bench.kit import Report, bench_frame, median_ms, parse_size, reference_dehazing
+from fogsight.runtime.dehaze import Dehazer
 from fogsight.runtime.errors import FogsightError
 from fogsight.runtime.params import DehazeParams
 from fogsight.runtime.spec import DEHAZE
@@ -28,22 +28,17 @@ def bench_dehaze(runs: int = 30, size: str = "640x480", json_path: str | None = 
         raise FogsightError("--runs must be at least 1")
     frame = bench_frame(width, height)
     params = DehazeParams()
-    feed = {
-        "frame": frame,
-        **{s.name: np.array(getattr(params, s.key), np.float32) for s in DEHAZE.scalars},
-    }
     cores = os.cpu_count() or 1
     rows: list[tuple[str, float]] = []
     with tempfile.TemporaryDirectory() as folder:
         model = export_dehaze(Path(folder) / "dehaze.onnx")
         for threads in sorted({1, cores}):
-            options = ort.SessionOptions()
-            options.intra_op_num_threads = threads
-            session = ort.InferenceSession(str(model), options, providers=["CPUExecutionProvider"])
+            # The device's call: the session and the interleaving of its planar output.
+            dehazer = Dehazer(model, threads, params)
             rows.append(
                 (
                     f"onnxruntime, {threads} thread{'s' * (threads > 1)}",
-                    median_ms(lambda s=session: s.run(None, feed), runs),
+                    median_ms(lambda d=dehazer: d(frame), runs),
                 )
             )
 

@@ -582,6 +582,19 @@ export function roadRegion(height, width, band, bandTop) {
   return { top: Math.floor((2 * height) / 3), bottom: height, left: 0, right: width };
 }
 
+/** (3, H, W) RGB planes → (H, W, 3) interleaved levels (the dehazing graph leaves its output planar, as
+ * the Python runtime interleaves it with OpenCV's merge). */
+export function interleavePlanes(planes) {
+  const size = planes.length / 3;
+  const rgb = new Uint8Array(planes.length);
+  for (let i = 0, j = 0; i < size; i++, j += 3) {
+    rgb[j] = planes[i];
+    rgb[j + 1] = planes[size + i];
+    rgb[j + 2] = planes[2 * size + i];
+  }
+  return rgb;
+}
+
 function meanLuma(rgb, width, region) {
   const sums = [0, 0, 0];
   for (let row = region.top; row < region.bottom; row++) {

@@ -1,7 +1,7 @@
 // The page's Web Worker: the exported graphs in onnxruntime-web (WebAssembly) and the temporal logic
 // of fogsight-core.js, one record per frame in the schema of `fogsight run --jsonl`.
 import * as ort from "./ort/ort.wasm.min.mjs";
-import { FogLogic, DEFAULT_MIN_VP_LINES, keepRoadBright, roadRegion } from "./fogsight-core.js";
+import { FogLogic, DEFAULT_MIN_VP_LINES, interleavePlanes, keepRoadBright, roadRegion } from "./fogsight-core.js";
 import { checkModel } from "./onnx-metadata.js";
 
 // The outputs the temporal logic reads (runtime/spec.py VISIBILITY declares them, and more).
@@ -120,7 +120,7 @@ async function frame(message) {
     // The view is never darker than the scene on the road (runtime/view_guard.py); RGB: the page makes
     // the RGBA it draws.
     const region = roadRegion(camera.height, camera.width, estimate.band, estimate.band_top);
-    const levels = keepRoadBright(rgb, restored.restored.data, camera.width, region).view;
+    const levels = keepRoadBright(rgb, interleavePlanes(restored.restored.data), camera.width, region).view;
     dehazed = levels.byteLength === levels.buffer.byteLength ? levels.buffer : levels.slice().buffer;
     timing.dehaze_ms = performance.now() - t0;
   }

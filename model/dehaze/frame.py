@@ -1,4 +1,4 @@
-"""The device-graph form: the camera's uint8 frame in, the restored uint8 frame out (`dehaze_frame`,
+"""The device-graph form: the camera's uint8 frame in, the restored uint8 planes out (`dehaze_frame`,
 exported by `fogsight export dehaze`), on integer levels with fewer full-frame passes; and the
 conversions between camera frames and the float images of the tuning path."""
 
@@ -50,21 +50,21 @@ def recover_frame(levels: torch.Tensor, transmission: torch.Tensor, light: torch
         levels: (1, 3, H, W) the frame's levels 255·H; transmission: (1, 1, H, W);
         light: (1, 3) atmospheric light in levels (255·A); t0: (1,).
     Returns:
-        (H, W, 3) uint8 RGB.
+        (3, H, W) uint8 RGB planes.
     """
     # One reciprocal and a multiply per plane: in onnxruntime a full-frame Div costs about twice a Mul,
     # so three divisions cost more than the extra pass.
     inverse = 1.0 / torch.maximum(transmission, t0.clamp_min(T0_FLOOR).reshape(1, 1, 1, 1))
-    # Plane by plane, then interleaved once: onnxruntime's broadcasting of a plane over three
-    # channels costs more than three plane-sized operations. The uint8 planes are stacked (a cheap
-    # block copy) and transposed to HWC: onnxruntime's Transpose interleaves bytes faster than a
-    # Concat along the last axis, which copies one byte at a time.
+    # Plane by plane: onnxruntime's broadcasting of a plane over three channels costs more than three
+    # plane-sized operations. The uint8 planes are stacked (a block copy) and left planar: the device
+    # interleaves them (OpenCV's merge takes a sixth of the time of onnxruntime's Transpose, and a
+    # Concat along the last axis copies one byte at a time).
     channels = []
     for c in range(3):
         a = light[:, c].reshape(1, 1, 1, 1)
         plane = ((levels[:, c : c + 1] - a) * inverse + (a + 0.5)).clamp(0.5, 255.5)
         channels.append(plane.to(torch.uint8))
-    return torch.cat(channels, dim=1).reshape(3, levels.shape[2], levels.shape[3]).permute(1, 2, 0)
+    return torch.cat(channels, dim=1).reshape(3, levels.shape[2], levels.shape[3])
 
 
 def dehaze_frame(
@@ -86,7 +86,8 @@ def dehaze_frame(
         frame: (H, W, 3) uint8 RGB.
         w_d, omega, t0: (1,).
     Returns:
-        restored (H, W, 3) uint8, transmission (H, W), atmospheric light (1, 3), dark channel (H, W).
+        restored (3, H, W) uint8 RGB planes, transmission (H, W), atmospheric light (1, 3), dark
+        channel (H, W).
     """
     height, width = frame.shape[0], frame.shape[1]
     # Everything in levels 0..255: the transmission is a ratio, so only the outputs are rescaled. The

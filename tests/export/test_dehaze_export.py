@@ -33,7 +33,8 @@ def torch_graph():
 def _torch_outputs(graph, frame: np.ndarray, params: DehazeParams) -> list[np.ndarray]:
     scalars = [torch.tensor(v, dtype=torch.float32) for v in (params.W_d, params.omega, params.t0)]
     with torch.no_grad():
-        return [o.numpy() for o in graph(torch.from_numpy(frame), *scalars)]
+        planes, *rest = (o.numpy() for o in graph(torch.from_numpy(frame), *scalars))
+    return [np.moveaxis(planes, 0, -1), *rest]  # the runtime interleaves the planes
 
 
 def _assert_close(ours, theirs, where: str) -> None:
