@@ -262,12 +262,18 @@ def _add_run(sub) -> None:
     )
     p.add_argument("--fps", type=float, default=None, help="frame rate of an image folder (default 25)")
     p.add_argument("--max-frames", type=int, default=None, help="stop after this many frames read")
+    p.add_argument(
+        "--view-size",
+        default=None,
+        metavar="WxH",
+        help="the screen's size: with --dehaze the view is restored at the camera's size scaled to fit it",
+    )
     _add_pipeline_options(p)
     p.set_defaults(
         func=_call(
             "fogsight.mobile_stub.app:run_app",
             *("dehaze", "params", "threads", "realtime", "fps", "max_frames", "fade_every", "friction"),
-            *("model", "dehaze_model", "fade_model"),
+            *("model", "dehaze_model", "fade_model", "view_size"),
             source_spec="source",
             camera_path="camera",
             jsonl_path="jsonl",

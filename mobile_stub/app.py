@@ -265,6 +265,17 @@ def parse_friction(text: str) -> float | str:
     return value
 
 
+def parse_view_size(text: str) -> tuple[int, int]:
+    """``--view-size WxH`` → (width, height)."""
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise FogsightError(f"--view-size must look like 320x240, got {text!r}") from None
+    if width < 1 or height < 1:
+        raise FogsightError(f"--view-size must be positive, got {text!r}")
+    return width, height
+
+
 def run_app(
     source_spec: str,
     *,
@@ -282,6 +293,7 @@ def run_app(
     model: str | None = None,
     dehaze_model: str | None = None,
     fade_model: str | None = None,
+    view_size: str | None = None,
 ) -> int:
     """``fogsight run SOURCE ...``: the app loop on a source; 130 after Ctrl-C, 0 otherwise."""
     if threads < 1:
@@ -291,6 +303,7 @@ def run_app(
     if max_frames is not None and max_frames < 1:
         raise FogsightError(f"--max-frames must be at least 1 (got {max_frames})")
     chosen = load_params(params) if params else None
+    screen = parse_view_size(view_size) if view_size is not None else None
     # The source first: a missing or broken one is the error to report, whatever the camera.
     camera = load_camera(camera_path) if camera_path else None
     source = open_source(source_spec, camera, fps)
@@ -310,6 +323,7 @@ def run_app(
         fade_every=max(1, fade_every),
         fps=source.fps,
         friction=parse_friction(friction),
+        view_size=screen,
         **models,
     )
     pipeline.warm_up()

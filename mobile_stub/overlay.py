@@ -81,6 +81,8 @@ def draw_overlay(
     if dehazing:
         if result.dehazed is not None:
             side = cv2.cvtColor(result.dehazed, cv2.COLOR_RGB2BGR)
+            if side.shape != view.shape:  # restored at a smaller screen's size
+                side = cv2.resize(side, (view.shape[1], view.shape[0]), interpolation=cv2.INTER_LINEAR)
             _text(side, "dehazed", (10, 24), GREEN, 0.55)
         else:
             side = np.zeros_like(view)

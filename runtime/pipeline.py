@@ -21,6 +21,7 @@ import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from .advisory import Advisory, advise
@@ -106,6 +107,9 @@ class FogPipeline:
             3 at 25 fps).
         friction: "wet", "dry" or a coefficient.
         clock: what arrival times and latencies are read from (a fake one in tests).
+        view_size: the screen's (width, height): where it is smaller than the camera, the dehazed view
+            is the frame scaled to fit it (aspect kept, OpenCV's area averaging) and restored at that
+            size, so no pixel is restored that the screen cannot show; its FADE is that view's.
     """
 
     def __init__(
@@ -124,6 +128,7 @@ class FogPipeline:
         clock: Clock = MONOTONIC,
         confirm_s: float = 0.5,
         min_valid: int | None = None,
+        view_size: tuple[int, int] | None = None,
     ):
         if fade_every < 1:
             raise FogsightError(f"fade_every must be at least 1 frame (got {fade_every})")
@@ -134,6 +139,7 @@ class FogPipeline:
             )
         self.camera = camera
         self.clock = clock
+        self.view_size = _view_size(camera, view_size)
         if isinstance(visibility_model, VisibilityEstimator):  # an open session, fed this camera
             self.estimator = visibility_model.with_camera(camera)
         else:
@@ -153,12 +159,15 @@ class FogPipeline:
         self.dehazer = Dehazer(dehaze_model, threads, params) if dehaze_model is not None else None
         self.fog_density = FogDensity(fade_model, threads) if fade_model is not None else None
         self.fade_every = int(fade_every)
+        camera_size = (camera.width, camera.height, "the camera", "check width and height in camera.toml")
+        view = (*self.view_size, "the dehazed view", "a larger view size")
         graphs = [("visibility", self.estimator), ("dehazing", self.dehazer), ("FADE", self.fog_density)]
-        for graph, session in graphs:
-            if session is not None and min(camera.width, camera.height) < session.min_side:
+        sizes = (camera_size, view, view)
+        for (width, height, what, hint), (graph, session) in zip(sizes, graphs, strict=True):
+            if session is not None and min(width, height) < session.min_side:
                 raise FogsightError(
-                    f"the camera is {camera.width}×{camera.height} px; the {graph} graph needs at least "
-                    f"{session.min_side} px on each side (check width and height in camera.toml)"
+                    f"{what} is {width}×{height} px; the {graph} graph needs at least "
+                    f"{session.min_side} px on each side ({hint})"
                 )
         self._dehazed_frames = 0
         self._last: TrackedVisibility | None = None
@@ -235,8 +244,13 @@ class FogPipeline:
     def _dehaze(self, frame: np.ndarray, estimate: FrameVisibility) -> tuple[np.ndarray | None, float | None]:
         if self.dehazer is None:
             return None, None
-        # Never a road darker than the scene's (runtime/view_guard.py).
-        region = road_region(frame.shape[0], frame.shape[1], estimate.band, estimate.band_top)
+        width, height = self.view_size
+        scale = width / frame.shape[1]
+        if scale < 1.0:
+            frame = cv2.resize(frame, (width, height), interpolation=cv2.INTER_AREA)
+        # Never a road darker than the scene's (runtime/view_guard.py); the band in the view's pixels.
+        band = tuple(round(u * scale) for u in estimate.band)
+        region = road_region(height, width, band, round(estimate.band_top * scale))
         restored, _ = keep_road_bright(frame, self.dehazer(frame).restored, region)
         fade = None
         if self.fog_density is not None and self._dehazed_frames % self.fade_every == 0:
@@ -266,6 +280,16 @@ class FogPipeline:
             dropped=int(dropped),
             note=note,
         )
+
+
+def _view_size(camera: Camera, screen: tuple[int, int] | None) -> tuple[int, int]:
+    """The dehazed view's (width, height): the camera's, scaled down to fit ``screen`` (aspect kept)."""
+    if screen is None:
+        return camera.width, camera.height
+    if min(screen) < 1:
+        raise FogsightError(f"the view size must be positive, got {screen[0]}×{screen[1]}")
+    scale = min(1.0, screen[0] / camera.width, screen[1] / camera.height)
+    return max(1, round(camera.width * scale)), max(1, round(camera.height * scale))
 
 
 def advisory_fields(advisory: Advisory) -> dict:

@@ -19,6 +19,7 @@ from fogsight.mobile_stub.app import (
     Summary,
     camera_for,
     parse_friction,
+    parse_view_size,
     percentile,
 )
 from fogsight.runtime.advisory import advise
@@ -279,6 +280,13 @@ def test_jsonl_sink_writes_one_object_per_line(tmp_path):
 def test_jsonl_sink_in_a_missing_folder(tmp_path):
     with pytest.raises(FogsightError, match="cannot write the records"):
         JsonlSink(tmp_path / "no" / "r.jsonl")
+
+
+def test_parse_view_size():
+    assert parse_view_size("320x240") == (320, 240) and parse_view_size("640X360") == (640, 360)
+    for text in ("320", "axb", "0x240", "-3x4"):
+        with pytest.raises(FogsightError, match="--view-size"):
+            parse_view_size(text)
 
 
 def test_parse_friction():

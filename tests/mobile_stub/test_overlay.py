@@ -143,6 +143,16 @@ def test_with_dehazing_the_restored_view_is_to_the_right():
     assert count(view[:35, W:], GREEN) > 10  # "dehazed"
 
 
+def test_a_view_restored_at_a_smaller_screen_size_fills_its_half():
+    frame = np.full((H, W, 3), 90, np.uint8)
+    restored = np.zeros((H // 2, W // 2, 3), np.uint8)
+    restored[..., 2] = 200  # blue (RGB)
+    result = FrameResult(record_of(advise(60.0)), frame, None, advise(60.0), restored)
+    view = draw_overlay(result, (W, H), dehazing=True)
+    assert view.shape == (H, 2 * W, 3)
+    assert tuple(view[H - 1, 2 * W - 1]) == (200, 0, 0)
+
+
 def test_the_lines_outside_the_frame_are_left_out():
     frame = np.full((H, W, 3), 90, np.uint8)
     tracked = SimpleNamespace(

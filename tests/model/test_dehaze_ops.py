@@ -160,7 +160,8 @@ def test_frame_path_equals_float_path(size):
     rows = [torch.tensor([v]) for v in (0.2, 0.9, 0.15)]
     restored, transmission, light, dark = ops.dehaze_frame(frame, *rows)
     reference = ops.dehaze(ops.frame_to_image(frame), *rows)
-    difference = (restored.permute(1, 2, 0).int() - ops.image_to_frame(reference.restored[0]).int()).abs().max()
+    interleaved = restored.permute(1, 2, 0).int()
+    difference = (interleaved - ops.image_to_frame(reference.restored[0]).int()).abs().max()
     assert difference <= 1
     torch.testing.assert_close(transmission, reference.transmission[0, 0], atol=1e-5, rtol=0)
     torch.testing.assert_close(light, reference.atmospheric_light, atol=1e-6, rtol=0)

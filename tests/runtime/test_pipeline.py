@@ -5,14 +5,18 @@ from __future__ import annotations
 import json
 import math
 
+import cv2
 import numpy as np
 import pytest
 
 from fogsight.mobile_stub.synth import SynthDrive
 from fogsight.runtime.advisory import FogCategory, advise
 from fogsight.runtime.camera import Camera
+from fogsight.runtime.dehaze import Dehazer
 from fogsight.runtime.errors import FogsightError
+from fogsight.runtime.fade import FogDensity
 from fogsight.runtime.pipeline import FogPipeline, FrameRecord
+from fogsight.runtime.view_guard import keep_road_bright, road_region
 
 from ..fake_clock import FakeClock
 from .loop_helpers import RECORD_KEYS, SMALL, synth_frames
@@ -229,6 +233,32 @@ def test_with_dehazing_each_frame_is_restored_and_fade_measured_every_n(
     assert fades[0] > 0 and fades[2] > 0 and math.isfinite(fades[0])
     bad = app.process(3, 0.12, None, "empty file")
     assert bad.dehazed is None and bad.record.fade is None
+
+
+def test_a_smaller_screen_gets_the_view_restored_at_its_size(
+    visibility_model, dehaze_model, fade_model, dense
+):
+    # 160×120 camera, a 100×100 screen: the view is the frame scaled by 0.625 (aspect kept) and restored
+    # at 100×75, the road guard on the band in the view's pixels, FADE of that view.
+    app = pipeline(visibility_model, dehaze_model=dehaze_model, fade_model=fade_model, view_size=(100, 100))
+    result = app.process(0, 0.0, dense[0])
+    small = cv2.resize(dense[0], (100, 75), interpolation=cv2.INTER_AREA)
+    band = tuple(round(u * 0.625) for u in result.tracked.frame.band)
+    region = road_region(75, 100, band, round(result.tracked.frame.band_top * 0.625))
+    expected, _ = keep_road_bright(small, Dehazer(dehaze_model, 1)(small).restored, region)
+    assert result.dehazed.shape == (75, 100, 3)
+    np.testing.assert_array_equal(result.dehazed, expected)
+    assert result.record.fade == FogDensity(fade_model, 1)(expected)
+    # A screen larger than the camera: the camera's size, nothing enlarged.
+    larger = pipeline(visibility_model, dehaze_model=dehaze_model, view_size=(640, 480))
+    assert larger.process(0, 0.0, dense[0]).dehazed.shape == dense[0].shape
+
+
+def test_a_view_too_small_for_the_dehazing_graph_is_refused(visibility_model, dehaze_model):
+    with pytest.raises(FogsightError, match=r"the dehazed view is 20×15 px.*a larger view size"):
+        pipeline(visibility_model, dehaze_model=dehaze_model, view_size=(20, 20))
+    with pytest.raises(FogsightError, match="view size must be positive"):
+        pipeline(visibility_model, dehaze_model=dehaze_model, view_size=(0, 20))
 
 
 def test_bad_settings_are_refused(visibility_model):
