@@ -450,7 +450,9 @@ def _contrast_energy(channels: Tensor) -> Tensor:
     threshold = torch.tensor(_CE_THRESHOLDS, dtype=dtype, device=device).view(1, 3, 1, 1)
     # c·peak/(c + semisaturation·peak) − threshold, kept where above 1e-7.
     response = torch.addcmul(-threshold, contrast / torch.add(contrast, peak, alpha=_CE_SEMISATURATION), peak)
-    return F.threshold(response, _CE_MIN_RESPONSE, 0.0)
+    # Times a 0/1 mask rather than F.threshold's select (onnxruntime's Where is several times slower than a
+    # Mul; the response is finite, so r·1 = r and r·0 = ±0).
+    return response * (response > _CE_MIN_RESPONSE).to(dtype)
 
 
 # -------------------------------------------------------------------------------------------------- ops
@@ -475,21 +477,27 @@ def fade_features(
 
     grey, grey_rounded = _matlab_grey(levels, rounded)
     offset, variance = _local_moments(grey)
-    constant = variance < _CONSTANT_WINDOW_VARIANCE  # pyfade: the 7×7 minimum equals the maximum
-    sigma = torch.sqrt(torch.where(constant, 1.0, variance))
+    # pyfade: a constant window is one whose 7×7 minimum equals its maximum; such a pixel takes its values
+    # from the constant-window table. The selections are blends by a 0/1 mask m, exact because both sides
+    # are finite (x·1 + y·0 = x; onnxruntime's Where costs several times a Mul or an Add).
+    constant = (variance < _CONSTANT_WINDOW_VARIANCE).to(dtype)
+    keep = 1.0 - constant
+    sigma = torch.sqrt(variance * keep + constant)  # 1 in a constant window: no infinite gradient at 0
     mscn = offset / (sigma + 1.0)
-    cv = sigma / torch.where(constant, 1.0, grey - offset)  # μ > 0 in a window that is not constant
-    # Each (256,) table read by `gather` at the flat grey levels: exported as GatherElements, a typed
-    # loop in onnxruntime, where Gather (index_select or indexing) copies each element with its own memcpy
-    # (about 12× the time on a 640×480 frame).
-    levels_index = grey_rounded.reshape(-1).to(torch.int64)
+    cv = sigma / ((grey - offset) * keep + constant)  # μ > 0 in a window that is not constant
+    # Each table read by `gather` at the flat grey level + 256·m from its (512,) extension by 256 zeros in
+    # front, so that a pixel whose window is not constant reads 0 (the table's NaN, σ/μ at level 0, stays
+    # out of it): exported as GatherElements, a typed loop in onnxruntime, where Gather (index_select or
+    # indexing) copies each element with its own memcpy (about 12× the time on a 640×480 frame).
+    table_index = (grey_rounded + constant * 256.0).reshape(-1).to(torch.int64)
 
     def looked_up(table: Tensor) -> Tensor:
-        return table.to(dtype).gather(0, levels_index).reshape(grey.shape)
+        table = torch.cat([torch.zeros_like(table), table]).to(dtype)
+        return table.gather(0, table_index).reshape(grey.shape)
 
-    sigma = torch.where(constant, looked_up(constant_windows.sigma), sigma)
-    mscn = torch.where(constant, looked_up(constant_windows.mscn), mscn)
-    cv = torch.where(constant, looked_up(constant_windows.cv), cv)
+    sigma = sigma * keep + looked_up(constant_windows.sigma)
+    mscn = mscn * keep + looked_up(constant_windows.mscn)
+    cv = cv * keep + looked_up(constant_windows.cv)
 
     product = mscn * torch.roll(mscn, 1, dims=-2)  # row 0 pairs with the last row, as in pyfade
     mscn_variance = _block_variance(mscn)
@@ -504,7 +512,9 @@ def fade_features(
     # about three times as much).
     high = torch.maximum(torch.maximum(levels[:, 0:1], levels[:, 1:2]), levels[:, 2:3])
     low = channel_min(levels)
-    saturation = torch.where(high > 0, (high - low) / torch.where(high > 0, high, 1.0), 0.0)
+    # (max − min)/max, 0 where max = 0: the levels are integers, so max(high, 1) is high wherever high > 0
+    # and then high − low = 0 (one Max instead of two selects).
+    saturation = (high - low) / high.clamp_min(1.0)
 
     # Colourfulness from the yellow-blue and red-green channels (exact: halves and integers).
     colourfulness = _sqrt0(_block_variance(yellow_blue) + _block_variance(red_green)) + 0.3 * _sqrt0(
