@@ -299,19 +299,24 @@ def _block_entropy(levels: Tensor) -> Tensor:
     0..255 → (B, 1, H/8, W/8). Piecewise constant, so it carries no gradient.
 
     With c(v) the count of level v in the patch, H = −Σ_v (c/64) log₂(c/64) = 6 − (1/64) Σₓ log₂ c(v(x)):
-    a histogram by scatter-add, gathered back at each pixel.
+    a histogram by scatter-add, gathered back at each pixel. The histogram has a row per row of patches, 256
+    bins per patch: a pixel's bin is its level + 256 × its patch's column, computed in the image's own layout
+    (8 image rows are one histogram row; exact in float32 while 32·W < 2²⁴). Only the logarithms are
+    reordered into patches, for the sum over each patch's 64 pixels in raster order.
     """
     b, _, height, width = levels.shape
     rows, cols = height // PATCH, width // PATCH
     area = PATCH * PATCH
-    index = levels.detach().to(torch.int64).reshape(b, rows, PATCH, cols, PATCH)
-    index = index.permute(0, 1, 3, 2, 4).reshape(b, rows * cols, area)
+    patch_bin = torch.arange(width, device=levels.device) // PATCH * 256
+    bins = levels.detach().reshape(b * rows, PATCH, width) + patch_bin.to(levels.dtype)
+    index = bins.reshape(b * rows, PATCH * width).to(torch.int64)
     ones = torch.ones(index.shape, dtype=levels.dtype, device=levels.device)
     # In place: the out-of-place scatter_add would copy the whole zeroed histogram first.
-    counts = torch.zeros((b, rows * cols, 256), dtype=levels.dtype, device=levels.device)
-    counts.scatter_add_(2, index, ones)
-    own = counts.gather(2, index)
-    entropy = math.log2(area) - torch.log2(own).sum(dim=2) / area
+    counts = torch.zeros((b * rows, cols * 256), dtype=levels.dtype, device=levels.device)
+    counts.scatter_add_(1, index, ones)
+    logs = torch.log2(counts.gather(1, index)).reshape(b, rows, PATCH, cols, PATCH)
+    logs = logs.permute(0, 1, 3, 2, 4).reshape(b, rows * cols, area)
+    entropy = math.log2(area) - logs.sum(dim=2) / area
     return entropy.reshape(b, 1, rows, cols)
 
 
