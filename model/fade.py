@@ -68,8 +68,6 @@ from torch import Tensor, nn
 
 from fogsight.runtime.physics import BT601
 
-from .dehaze.equations import channel_min
-
 __all__ = [
     "CHUNK_PIXELS",
     "FEATURE_NAMES",
@@ -125,6 +123,9 @@ _CE_MIN_RESPONSE = 1e-7
 # variance ≥ w(1 − w) ≈ 1.6e-4 (one corner pixel off by one level), a constant one only float64 residues
 # below 1e-10.
 _CONSTANT_WINDOW_VARIANCE = 1e-6
+
+# The R, G, B planes of images, each (B, 1, H, W).
+Planes = tuple[Tensor, Tensor, Tensor]
 
 _MODEL_FILES = {
     "fogfree": ("natural_fogfree_image_features_ps8.mat", "mu_fogfreeparam", "cov_fogfreeparam"),
@@ -327,44 +328,51 @@ def _straight_through(soft: Tensor, hard: Tensor) -> Tensor:
     return hard + (soft - soft.detach())  # exactly `hard` forward (soft + (hard − soft) can be an ulp off)
 
 
-def _to_levels(images: Tensor, pixel_max: float | None) -> tuple[Tensor, Tensor]:
-    """Images → (levels, rounded), both (B, 3, H, W) float on the 8-bit scale: `rounded` holds the integer
-    levels 0..255 pyfade works on, `levels` the same values with the gradient of the unrounded ones."""
+def _to_levels(images: Tensor, pixel_max: float | None) -> tuple[Planes, Planes]:
+    """Images → (levels, rounded), each the R, G, B planes (B, 1, H, W) in float on the 8-bit scale: `rounded`
+    holds the integer levels 0..255 pyfade works on, `levels` the same values with the gradient of the
+    unrounded ones. The planes are split before anything else (an 8-bit frame is split as bytes) and never
+    stacked again: every feature reads them one by one."""
     if images.dim() != 4 or images.shape[1] != 3:
         raise ValueError(f"expected images of shape (B, 3, H, W), got {tuple(images.shape)}")
+    planes = images.split(1, dim=1)
     if not images.is_floating_point():
-        x = images.to(torch.float32)
+        xs = [plane.to(torch.float32) for plane in planes]
         if pixel_max is None or pixel_max == 255.0:
-            rounded = x.clamp(0.0, 255.0)
-            return rounded, rounded
-        x = x * (255.0 / pixel_max)
+            if images.dtype != torch.uint8:
+                xs = [x.clamp(0.0, 255.0) for x in xs]
+            return tuple(xs), tuple(xs)
+        xs = [x * (255.0 / pixel_max) for x in xs]
     else:
-        x = images if images.dtype in (torch.float32, torch.float64) else images.to(torch.float32)
+        xs = [
+            plane if plane.dtype in (torch.float32, torch.float64) else plane.to(torch.float32)
+            for plane in planes
+        ]
         scale = 255.0 / (1.0 if pixel_max is None else pixel_max)
         if scale != 1.0:
-            x = x * scale
-    x = torch.nan_to_num(x, nan=0.0, posinf=255.0, neginf=0.0).clamp(0.0, 255.0)
-    rounded = torch.floor(x.detach() + 0.5)
-    return _straight_through(x, rounded), rounded
+            xs = [x * scale for x in xs]
+    xs = [torch.nan_to_num(x, nan=0.0, posinf=255.0, neginf=0.0).clamp(0.0, 255.0) for x in xs]
+    rounded = tuple(torch.floor(x.detach() + 0.5) for x in xs)
+    return tuple(_straight_through(x, hard) for x, hard in zip(xs, rounded, strict=True)), rounded
 
 
-def _matlab_grey(levels: Tensor, rounded: Tensor) -> tuple[Tensor, Tensor]:
+def _matlab_grey(levels: Planes, rounded: Planes) -> tuple[Tensor, Tensor]:
     """MATLAB's rgb2gray of 8-bit RGB: round(0.2989 R + 0.5870 G + 0.1140 B).
 
-    (B, 3, H, W) → (B, 1, H, W) twice: straight-through grey and the integer grey levels. The weighted sum is
-    rounded exactly (not at float32's 1.5e-5 resolution around 255): the weights are split into a part on a
-    2⁻¹² grid, whose products with 8-bit integers and their sum are exact, and a remainder below 2⁻¹³, so the
-    rounding only looks at a fraction in [0, 1) plus a small remainder.
+    R, G, B planes (B, 1, H, W) → (B, 1, H, W) twice: straight-through grey and the integer grey levels. The
+    weighted sum is rounded exactly (not at float32's 1.5e-5 resolution around 255): the weights are split
+    into a part on a 2⁻¹² grid, whose products with 8-bit integers and their sum are exact, and a remainder
+    below 2⁻¹³, so the rounding only looks at a fraction in [0, 1) plus a small remainder.
     """
     high, low = _RGB2GRAY_HIGH, _RGB2GRAY_LOW
-    r, g, b = rounded[:, 0:1], rounded[:, 1:2], rounded[:, 2:3]
+    r, g, b = rounded
     shifted = r * high[0] + g * high[1] + b * high[2] + 0.5
     whole = torch.floor(shifted)
     remainder = r * low[0] + g * low[1] + b * low[2]
     grey_rounded = (whole + torch.floor((shifted - whole) + remainder)).clamp(0.0, 255.0)
-    if not levels.requires_grad:
+    if not levels[0].requires_grad:
         return grey_rounded, grey_rounded
-    soft = levels[:, 0:1] * _RGB2GRAY[0] + levels[:, 1:2] * _RGB2GRAY[1] + levels[:, 2:3] * _RGB2GRAY[2]
+    soft = levels[0] * _RGB2GRAY[0] + levels[1] * _RGB2GRAY[1] + levels[2] * _RGB2GRAY[2]
     return _straight_through(soft, grey_rounded), grey_rounded
 
 
@@ -412,11 +420,11 @@ def _local_moments(grey: Tensor) -> tuple[Tensor, Tensor]:
     return (grey - mu).to(grey.dtype), (second - mu * mu).abs().to(grey.dtype)
 
 
-def _opponent_channels(levels: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-    """(B, 3, H, W) 8-bit RGB → grey 0.299R + 0.587G + 0.114B, yellow-blue (R + G)/2 − B and red-green R − G
-    stacked (B, 3, H, W), and the yellow-blue and red-green planes (B, 1, H, W) by themselves (the
+def _opponent_channels(levels: Planes) -> tuple[Tensor, Tensor, Tensor]:
+    """8-bit R, G, B planes (B, 1, H, W) → grey 0.299R + 0.587G + 0.114B, yellow-blue (R + G)/2 − B and
+    red-green R − G stacked (B, 3, H, W), and the yellow-blue and red-green planes by themselves (the
     colourfulness reads them)."""
-    r, g, b = levels[:, 0:1], levels[:, 1:2], levels[:, 2:3]
+    r, g, b = levels
     (wr, wg, wb), _, _ = _CE_CHANNEL_WEIGHTS
     # Element-wise rather than a 1×1 convolution; yellow-blue and red-green are exact (halves and
     # integers).
@@ -478,7 +486,7 @@ def fade_features(
     """
     height, width = (images.shape[-2] // PATCH) * PATCH, (images.shape[-1] // PATCH) * PATCH
     levels, rounded = _to_levels(images[..., :height, :width], pixel_max)
-    dtype = levels.dtype
+    dtype = levels[0].dtype
 
     grey, grey_rounded = _matlab_grey(levels, rounded)
     offset, variance = _local_moments(grey)
@@ -515,8 +523,8 @@ def fade_features(
 
     # Element-wise over the three planes (onnxruntime's ReduceMax/ReduceMin over the channel axis cost
     # about three times as much).
-    high = torch.maximum(torch.maximum(levels[:, 0:1], levels[:, 1:2]), levels[:, 2:3])
-    low = channel_min(levels)
+    high = torch.maximum(torch.maximum(levels[0], levels[1]), levels[2])
+    low = torch.minimum(torch.minimum(levels[0], levels[1]), levels[2])
     # (max − min)/max, 0 where max = 0: the levels are integers, so max(high, 1) is high wherever high > 0
     # and then high − low = 0 (one Max instead of two selects).
     saturation = (high - low) / high.clamp_min(1.0)
