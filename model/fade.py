@@ -311,11 +311,13 @@ def _block_entropy(levels: Tensor) -> Tensor:
     patch_bin = torch.arange(width, device=levels.device) // PATCH * 256
     bins = levels.detach().reshape(b * rows, PATCH, width) + patch_bin.to(levels.dtype)
     index = bins.reshape(b * rows, PATCH * width).to(torch.int64)
-    ones = torch.ones(index.shape, dtype=levels.dtype, device=levels.device)
+    # Counts in int16 (at most 64): onnxruntime's ScatterElements and GatherElements run faster on them
+    # than on float32, and the histogram is half the size to zero.
+    ones = torch.ones(index.shape, dtype=torch.int16, device=levels.device)
     # In place: the out-of-place scatter_add would copy the whole zeroed histogram first.
-    counts = torch.zeros((b * rows, cols * 256), dtype=levels.dtype, device=levels.device)
+    counts = torch.zeros((b * rows, cols * 256), dtype=torch.int16, device=levels.device)
     counts.scatter_add_(1, index, ones)
-    logs = torch.log2(counts.gather(1, index)).reshape(b, rows, PATCH, cols, PATCH)
+    logs = torch.log2(counts.gather(1, index).to(levels.dtype)).reshape(b, rows, PATCH, cols, PATCH)
     logs = logs.permute(0, 1, 3, 2, 4).reshape(b, rows * cols, area)
     entropy = math.log2(area) - logs.sum(dim=2) / area
     return entropy.reshape(b, 1, rows, cols)
