@@ -330,7 +330,7 @@ def _straight_through(soft: Tensor, hard: Tensor) -> Tensor:
     return hard + (soft - soft.detach())  # exactly `hard` forward (soft + (hard − soft) can be an ulp off)
 
 
-def _to_levels(images: Tensor, pixel_max: float | None) -> tuple[Planes, Planes]:
+def _level_planes(images: Tensor, pixel_max: float | None) -> tuple[Planes, Planes]:
     """Images → (levels, rounded), each the R, G, B planes (B, 1, H, W) in float on the 8-bit scale: `rounded`
     holds the integer levels 0..255 pyfade works on, `levels` the same values with the gradient of the
     unrounded ones. The planes are split before anything else (an 8-bit frame is split as bytes) and never
@@ -356,6 +356,12 @@ def _to_levels(images: Tensor, pixel_max: float | None) -> tuple[Planes, Planes]
     xs = [torch.nan_to_num(x, nan=0.0, posinf=255.0, neginf=0.0).clamp(0.0, 255.0) for x in xs]
     rounded = tuple(torch.floor(x.detach() + 0.5) for x in xs)
     return tuple(_straight_through(x, hard) for x, hard in zip(xs, rounded, strict=True)), rounded
+
+
+def _to_levels(images: Tensor, pixel_max: float | None) -> tuple[Tensor, Tensor]:
+    """`_level_planes` stacked again: (levels, rounded), both (B, 3, H, W)."""
+    levels, rounded = _level_planes(images, pixel_max)
+    return torch.cat(levels, dim=1), torch.cat(rounded, dim=1)
 
 
 def _matlab_grey(levels: Planes, rounded: Planes) -> tuple[Tensor, Tensor]:
@@ -487,7 +493,7 @@ def fade_features(
         pyfade has NaN (see the module doc).
     """
     height, width = (images.shape[-2] // PATCH) * PATCH, (images.shape[-1] // PATCH) * PATCH
-    levels, rounded = _to_levels(images[..., :height, :width], pixel_max)
+    levels, rounded = _level_planes(images[..., :height, :width], pixel_max)
     dtype = levels[0].dtype
 
     grey, grey_rounded = _matlab_grey(levels, rounded)
@@ -527,8 +533,8 @@ def fade_features(
     # about three times as much).
     high = torch.maximum(torch.maximum(levels[0], levels[1]), levels[2])
     low = torch.minimum(torch.minimum(levels[0], levels[1]), levels[2])
-    # (max − min)/max, 0 where max = 0: the levels are integers, so max(high, 1) is high wherever high > 0
-    # and then high − low = 0 (one Max instead of two selects).
+    # (max − min)/max, 0 where max = 0: the levels are integers, so max(high, 1) is high wherever high > 0,
+    # and where high = 0 the difference is 0 (one Max instead of two selects).
     saturation = (high - low) / high.clamp_min(1.0)
 
     # Colourfulness from the yellow-blue and red-green channels (exact: halves and integers).
