@@ -68,8 +68,6 @@ from torch import Tensor, nn
 
 from fogsight.runtime.physics import BT601
 
-from .dehaze.equations import channel_min
-
 __all__ = [
     "CHUNK_PIXELS",
     "FEATURE_NAMES",
@@ -125,6 +123,9 @@ _CE_MIN_RESPONSE = 1e-7
 # variance ≥ w(1 − w) ≈ 1.6e-4 (one corner pixel off by one level), a constant one only float64 residues
 # below 1e-10.
 _CONSTANT_WINDOW_VARIANCE = 1e-6
+
+# The R, G, B planes of images, each (B, 1, H, W).
+Planes = tuple[Tensor, Tensor, Tensor]
 
 _MODEL_FILES = {
     "fogfree": ("natural_fogfree_image_features_ps8.mat", "mu_fogfreeparam", "cov_fogfreeparam"),
@@ -299,19 +300,26 @@ def _block_entropy(levels: Tensor) -> Tensor:
     0..255 → (B, 1, H/8, W/8). Piecewise constant, so it carries no gradient.
 
     With c(v) the count of level v in the patch, H = −Σ_v (c/64) log₂(c/64) = 6 − (1/64) Σₓ log₂ c(v(x)):
-    a histogram by scatter-add, gathered back at each pixel.
+    a histogram by scatter-add, gathered back at each pixel. The histogram has a row per row of patches, 256
+    bins per patch: a pixel's bin is its level + 256 × its patch's column, computed in the image's own layout
+    (8 image rows are one histogram row; exact in float32 while 32·W < 2²⁴). Only the logarithms are
+    reordered into patches, for the sum over each patch's 64 pixels in raster order.
     """
     b, _, height, width = levels.shape
     rows, cols = height // PATCH, width // PATCH
     area = PATCH * PATCH
-    index = levels.detach().to(torch.int64).reshape(b, rows, PATCH, cols, PATCH)
-    index = index.permute(0, 1, 3, 2, 4).reshape(b, rows * cols, area)
-    ones = torch.ones(index.shape, dtype=levels.dtype, device=levels.device)
+    patch_bin = torch.arange(width, device=levels.device) // PATCH * 256
+    bins = levels.detach().reshape(b * rows, PATCH, width) + patch_bin.to(levels.dtype)
+    index = bins.reshape(b * rows, PATCH * width).to(torch.int64)
+    # Counts in int16 (at most 64): onnxruntime's ScatterElements and GatherElements run faster on them
+    # than on float32, and the histogram is half the size to zero.
+    ones = torch.ones(index.shape, dtype=torch.int16, device=levels.device)
     # In place: the out-of-place scatter_add would copy the whole zeroed histogram first.
-    counts = torch.zeros((b, rows * cols, 256), dtype=levels.dtype, device=levels.device)
-    counts.scatter_add_(2, index, ones)
-    own = counts.gather(2, index)
-    entropy = math.log2(area) - torch.log2(own).sum(dim=2) / area
+    counts = torch.zeros((b * rows, cols * 256), dtype=torch.int16, device=levels.device)
+    counts.scatter_add_(1, index, ones)
+    logs = torch.log2(counts.gather(1, index).to(levels.dtype)).reshape(b, rows, PATCH, cols, PATCH)
+    logs = logs.permute(0, 1, 3, 2, 4).reshape(b, rows * cols, area)
+    entropy = math.log2(area) - logs.sum(dim=2) / area
     return entropy.reshape(b, 1, rows, cols)
 
 
@@ -322,44 +330,57 @@ def _straight_through(soft: Tensor, hard: Tensor) -> Tensor:
     return hard + (soft - soft.detach())  # exactly `hard` forward (soft + (hard − soft) can be an ulp off)
 
 
-def _to_levels(images: Tensor, pixel_max: float | None) -> tuple[Tensor, Tensor]:
-    """Images → (levels, rounded), both (B, 3, H, W) float on the 8-bit scale: `rounded` holds the integer
-    levels 0..255 pyfade works on, `levels` the same values with the gradient of the unrounded ones."""
+def _level_planes(images: Tensor, pixel_max: float | None) -> tuple[Planes, Planes]:
+    """Images → (levels, rounded), each the R, G, B planes (B, 1, H, W) in float on the 8-bit scale: `rounded`
+    holds the integer levels 0..255 pyfade works on, `levels` the same values with the gradient of the
+    unrounded ones. The planes are split before anything else (an 8-bit frame is split as bytes) and never
+    stacked again: every feature reads them one by one."""
     if images.dim() != 4 or images.shape[1] != 3:
         raise ValueError(f"expected images of shape (B, 3, H, W), got {tuple(images.shape)}")
+    planes = images.split(1, dim=1)
     if not images.is_floating_point():
-        x = images.to(torch.float32)
+        xs = [plane.to(torch.float32) for plane in planes]
         if pixel_max is None or pixel_max == 255.0:
-            rounded = x.clamp(0.0, 255.0)
-            return rounded, rounded
-        x = x * (255.0 / pixel_max)
+            if images.dtype != torch.uint8:
+                xs = [x.clamp(0.0, 255.0) for x in xs]
+            return tuple(xs), tuple(xs)
+        xs = [x * (255.0 / pixel_max) for x in xs]
     else:
-        x = images if images.dtype in (torch.float32, torch.float64) else images.to(torch.float32)
+        xs = [
+            plane if plane.dtype in (torch.float32, torch.float64) else plane.to(torch.float32)
+            for plane in planes
+        ]
         scale = 255.0 / (1.0 if pixel_max is None else pixel_max)
         if scale != 1.0:
-            x = x * scale
-    x = torch.nan_to_num(x, nan=0.0, posinf=255.0, neginf=0.0).clamp(0.0, 255.0)
-    rounded = torch.floor(x.detach() + 0.5)
-    return _straight_through(x, rounded), rounded
+            xs = [x * scale for x in xs]
+    xs = [torch.nan_to_num(x, nan=0.0, posinf=255.0, neginf=0.0).clamp(0.0, 255.0) for x in xs]
+    rounded = tuple(torch.floor(x.detach() + 0.5) for x in xs)
+    return tuple(_straight_through(x, hard) for x, hard in zip(xs, rounded, strict=True)), rounded
 
 
-def _matlab_grey(levels: Tensor, rounded: Tensor) -> tuple[Tensor, Tensor]:
+def _to_levels(images: Tensor, pixel_max: float | None) -> tuple[Tensor, Tensor]:
+    """`_level_planes` stacked again: (levels, rounded), both (B, 3, H, W)."""
+    levels, rounded = _level_planes(images, pixel_max)
+    return torch.cat(levels, dim=1), torch.cat(rounded, dim=1)
+
+
+def _matlab_grey(levels: Planes, rounded: Planes) -> tuple[Tensor, Tensor]:
     """MATLAB's rgb2gray of 8-bit RGB: round(0.2989 R + 0.5870 G + 0.1140 B).
 
-    (B, 3, H, W) → (B, 1, H, W) twice: straight-through grey and the integer grey levels. The weighted sum is
-    rounded exactly (not at float32's 1.5e-5 resolution around 255): the weights are split into a part on a
-    2⁻¹² grid, whose products with 8-bit integers and their sum are exact, and a remainder below 2⁻¹³, so the
-    rounding only looks at a fraction in [0, 1) plus a small remainder.
+    R, G, B planes (B, 1, H, W) → (B, 1, H, W) twice: straight-through grey and the integer grey levels. The
+    weighted sum is rounded exactly (not at float32's 1.5e-5 resolution around 255): the weights are split
+    into a part on a 2⁻¹² grid, whose products with 8-bit integers and their sum are exact, and a remainder
+    below 2⁻¹³, so the rounding only looks at a fraction in [0, 1) plus a small remainder.
     """
     high, low = _RGB2GRAY_HIGH, _RGB2GRAY_LOW
-    r, g, b = rounded[:, 0:1], rounded[:, 1:2], rounded[:, 2:3]
+    r, g, b = rounded
     shifted = r * high[0] + g * high[1] + b * high[2] + 0.5
     whole = torch.floor(shifted)
     remainder = r * low[0] + g * low[1] + b * low[2]
     grey_rounded = (whole + torch.floor((shifted - whole) + remainder)).clamp(0.0, 255.0)
-    if not levels.requires_grad:
+    if not levels[0].requires_grad:
         return grey_rounded, grey_rounded
-    soft = levels[:, 0:1] * _RGB2GRAY[0] + levels[:, 1:2] * _RGB2GRAY[1] + levels[:, 2:3] * _RGB2GRAY[2]
+    soft = levels[0] * _RGB2GRAY[0] + levels[1] * _RGB2GRAY[1] + levels[2] * _RGB2GRAY[2]
     return _straight_through(soft, grey_rounded), grey_rounded
 
 
@@ -407,11 +428,11 @@ def _local_moments(grey: Tensor) -> tuple[Tensor, Tensor]:
     return (grey - mu).to(grey.dtype), (second - mu * mu).abs().to(grey.dtype)
 
 
-def _opponent_channels(levels: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-    """(B, 3, H, W) 8-bit RGB → grey 0.299R + 0.587G + 0.114B, yellow-blue (R + G)/2 − B and red-green R − G
-    stacked (B, 3, H, W), and the yellow-blue and red-green planes (B, 1, H, W) by themselves (the
+def _opponent_channels(levels: Planes) -> tuple[Tensor, Tensor, Tensor]:
+    """8-bit R, G, B planes (B, 1, H, W) → grey 0.299R + 0.587G + 0.114B, yellow-blue (R + G)/2 − B and
+    red-green R − G stacked (B, 3, H, W), and the yellow-blue and red-green planes by themselves (the
     colourfulness reads them)."""
-    r, g, b = levels[:, 0:1], levels[:, 1:2], levels[:, 2:3]
+    r, g, b = levels
     (wr, wg, wb), _, _ = _CE_CHANNEL_WEIGHTS
     # Element-wise rather than a 1×1 convolution; yellow-blue and red-green are exact (halves and
     # integers).
@@ -450,7 +471,9 @@ def _contrast_energy(channels: Tensor) -> Tensor:
     threshold = torch.tensor(_CE_THRESHOLDS, dtype=dtype, device=device).view(1, 3, 1, 1)
     # c·peak/(c + semisaturation·peak) − threshold, kept where above 1e-7.
     response = torch.addcmul(-threshold, contrast / torch.add(contrast, peak, alpha=_CE_SEMISATURATION), peak)
-    return F.threshold(response, _CE_MIN_RESPONSE, 0.0)
+    # Times a 0/1 mask rather than F.threshold's select (onnxruntime's Where is several times slower than a
+    # Mul; the response is finite, so r·1 = r and r·0 = ±0).
+    return response * (response > _CE_MIN_RESPONSE).to(dtype)
 
 
 # -------------------------------------------------------------------------------------------------- ops
@@ -470,26 +493,32 @@ def fade_features(
         pyfade has NaN (see the module doc).
     """
     height, width = (images.shape[-2] // PATCH) * PATCH, (images.shape[-1] // PATCH) * PATCH
-    levels, rounded = _to_levels(images[..., :height, :width], pixel_max)
-    dtype = levels.dtype
+    levels, rounded = _level_planes(images[..., :height, :width], pixel_max)
+    dtype = levels[0].dtype
 
     grey, grey_rounded = _matlab_grey(levels, rounded)
     offset, variance = _local_moments(grey)
-    constant = variance < _CONSTANT_WINDOW_VARIANCE  # pyfade: the 7×7 minimum equals the maximum
-    sigma = torch.sqrt(torch.where(constant, 1.0, variance))
+    # pyfade: a constant window is one whose 7×7 minimum equals its maximum; such a pixel takes its values
+    # from the constant-window table. The selections are blends by a 0/1 mask m, exact because both sides
+    # are finite (x·1 + y·0 = x; onnxruntime's Where costs several times a Mul or an Add).
+    constant = (variance < _CONSTANT_WINDOW_VARIANCE).to(dtype)
+    keep = 1.0 - constant
+    sigma = torch.sqrt(variance * keep + constant)  # 1 in a constant window: no infinite gradient at 0
     mscn = offset / (sigma + 1.0)
-    cv = sigma / torch.where(constant, 1.0, grey - offset)  # μ > 0 in a window that is not constant
-    # Each (256,) table read by `gather` at the flat grey levels: exported as GatherElements, a typed
-    # loop in onnxruntime, where Gather (index_select or indexing) copies each element with its own memcpy
-    # (about 12× the time on a 640×480 frame).
-    levels_index = grey_rounded.reshape(-1).to(torch.int64)
+    cv = sigma / ((grey - offset) * keep + constant)  # μ > 0 in a window that is not constant
+    # Each table read by `gather` at the flat grey level + 256·m from its (512,) extension by 256 zeros in
+    # front, so that a pixel whose window is not constant reads 0 (the table's NaN, σ/μ at level 0, stays
+    # out of it): exported as GatherElements, a typed loop in onnxruntime, where Gather (index_select or
+    # indexing) copies each element with its own memcpy (about 12× the time on a 640×480 frame).
+    table_index = (grey_rounded + constant * 256.0).reshape(-1).to(torch.int64)
 
     def looked_up(table: Tensor) -> Tensor:
-        return table.to(dtype).gather(0, levels_index).reshape(grey.shape)
+        table = torch.cat([torch.zeros_like(table), table]).to(dtype)
+        return table.gather(0, table_index).reshape(grey.shape)
 
-    sigma = torch.where(constant, looked_up(constant_windows.sigma), sigma)
-    mscn = torch.where(constant, looked_up(constant_windows.mscn), mscn)
-    cv = torch.where(constant, looked_up(constant_windows.cv), cv)
+    sigma = sigma * keep + looked_up(constant_windows.sigma)
+    mscn = mscn * keep + looked_up(constant_windows.mscn)
+    cv = cv * keep + looked_up(constant_windows.cv)
 
     product = mscn * torch.roll(mscn, 1, dims=-2)  # row 0 pairs with the last row, as in pyfade
     mscn_variance = _block_variance(mscn)
@@ -502,9 +531,11 @@ def fade_features(
 
     # Element-wise over the three planes (onnxruntime's ReduceMax/ReduceMin over the channel axis cost
     # about three times as much).
-    high = torch.maximum(torch.maximum(levels[:, 0:1], levels[:, 1:2]), levels[:, 2:3])
-    low = channel_min(levels)
-    saturation = torch.where(high > 0, (high - low) / torch.where(high > 0, high, 1.0), 0.0)
+    high = torch.maximum(torch.maximum(levels[0], levels[1]), levels[2])
+    low = torch.minimum(torch.minimum(levels[0], levels[1]), levels[2])
+    # (max − min)/max, 0 where max = 0: the levels are integers, so max(high, 1) is high wherever high > 0,
+    # and where high = 0 the difference is 0 (one Max instead of two selects).
+    saturation = (high - low) / high.clamp_min(1.0)
 
     # Colourfulness from the yellow-blue and red-green channels (exact: halves and integers).
     colourfulness = _sqrt0(_block_variance(yellow_blue) + _block_variance(red_green)) + 0.3 * _sqrt0(
