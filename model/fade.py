@@ -358,12 +358,6 @@ def _level_planes(images: Tensor, pixel_max: float | None) -> tuple[Planes, Plan
     return tuple(_straight_through(x, hard) for x, hard in zip(xs, rounded, strict=True)), rounded
 
 
-def _to_levels(images: Tensor, pixel_max: float | None) -> tuple[Tensor, Tensor]:
-    """`_level_planes` stacked again: (levels, rounded), both (B, 3, H, W)."""
-    levels, rounded = _level_planes(images, pixel_max)
-    return torch.cat(levels, dim=1), torch.cat(rounded, dim=1)
-
-
 def _matlab_grey(levels: Planes, rounded: Planes) -> tuple[Tensor, Tensor]:
     """MATLAB's rgb2gray of 8-bit RGB: round(0.2989 R + 0.5870 G + 0.1140 B).
 

@@ -61,7 +61,7 @@ def _kernels():
     @njit
     def restored_levels(image, transmission, light, floor):
         """8-bit levels of the restored frames: `recover`'s float32 arithmetic, J = clamp((H − A)·(1 /
-        max(t, t0)) + A, 0, 1), then `_to_levels`' floor(255·J + 0.5).
+        max(t, t0)) + A, 0, 1), then `_level_planes`' floor(255·J + 0.5).
 
         image (3, H, W) float32; transmission (P, H, W) float32; light (P, 3) float32; floor (P,) float32
         t0 already floored. Returns (P, 3, H, W) uint8."""

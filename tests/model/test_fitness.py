@@ -59,7 +59,7 @@ def test_restored_levels_and_density_match_recover_and_fade_density(frames):
             transmission, light, _ = dehaze.transmission(image, ROWS[:, 0], ROWS[:, 1])
             restored = recover(image, transmission, light, ROWS[:, 2])
             expected = density(restored).double()
-            _, expected_levels = fade._to_levels(restored, None)
+            expected_levels = torch.cat(fade._level_planes(restored, None)[1], dim=1)
         levels = fitness.restored_levels(image, transmission, light, ROWS[:, 2])
         np.testing.assert_array_equal(levels, expected_levels.to(torch.uint8).numpy())
         got = fitness.fog_density_of_restored(
