@@ -265,14 +265,14 @@ def parse_friction(text: str) -> float | str:
     return value
 
 
-def parse_view_size(text: str) -> tuple[int, int]:
-    """``--view-size WxH`` → (width, height)."""
+def parse_size(text: str, option: str = "--view-size", minimum: int = 1) -> tuple[int, int]:
+    """A ``WxH`` option's (width, height), each at least ``minimum`` pixels."""
     try:
         width, height = (int(v) for v in text.lower().split("x"))
     except ValueError:
-        raise FogsightError(f"--view-size must look like 320x240, got {text!r}") from None
-    if width < 1 or height < 1:
-        raise FogsightError(f"--view-size must be positive, got {text!r}")
+        raise FogsightError(f"{option} must look like 640x480, got {text!r}") from None
+    if min(width, height) < minimum:
+        raise FogsightError(f"{option} {text} is too small (at least {minimum}x{minimum})")
     return width, height
 
 
@@ -303,7 +303,7 @@ def run_app(
     if max_frames is not None and max_frames < 1:
         raise FogsightError(f"--max-frames must be at least 1 (got {max_frames})")
     chosen = load_params(params) if params else None
-    screen = parse_view_size(view_size) if view_size is not None else None
+    screen = parse_size(view_size) if view_size is not None else None
     # The source first: a missing or broken one is the error to report, whatever the camera.
     camera = load_camera(camera_path) if camera_path else None
     source = open_source(source_spec, camera, fps)

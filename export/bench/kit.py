@@ -25,9 +25,9 @@ import cv2
 import numpy as np
 import onnxruntime as ort
 
+from fogsight.mobile_stub.app import parse_size as app_parse_size
 from fogsight.mobile_stub.synth import SynthDrive
 from fogsight.runtime.camera import DEFAULT_CAMERA
-from fogsight.runtime.errors import FogsightError
 from fogsight.runtime.version import __version__
 
 
@@ -66,13 +66,8 @@ def versions_line() -> str:
 
 
 def parse_size(text: str) -> tuple[int, int]:
-    try:
-        width, height = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise FogsightError(f"--size must look like 640x480, got {text!r}") from None
-    if width < 32 or height < 32:
-        raise FogsightError(f"--size {text} is too small for a benchmark (at least 32x32)")
-    return width, height
+    """A benchmark's ``--size WxH``: at least 32 pixels a side."""
+    return app_parse_size(text, "--size", 32)
 
 
 def bench_camera(width: int, height: int):

@@ -19,7 +19,7 @@ from fogsight.mobile_stub.app import (
     Summary,
     camera_for,
     parse_friction,
-    parse_view_size,
+    parse_size,
     percentile,
 )
 from fogsight.runtime.advisory import advise
@@ -282,11 +282,13 @@ def test_jsonl_sink_in_a_missing_folder(tmp_path):
         JsonlSink(tmp_path / "no" / "r.jsonl")
 
 
-def test_parse_view_size():
-    assert parse_view_size("320x240") == (320, 240) and parse_view_size("640X360") == (640, 360)
+def test_parse_size():
+    assert parse_size("320x240") == (320, 240) and parse_size("640X360") == (640, 360)
     for text in ("320", "axb", "0x240", "-3x4"):
         with pytest.raises(FogsightError, match="--view-size"):
-            parse_view_size(text)
+            parse_size(text)
+    with pytest.raises(FogsightError, match=r"--size 16x16 is too small \(at least 32x32\)"):
+        parse_size("16x16", "--size", 32)
 
 
 def test_parse_friction():
