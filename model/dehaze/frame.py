@@ -57,8 +57,8 @@ def recover_frame(levels: torch.Tensor, transmission: torch.Tensor, light: torch
     inverse = 1.0 / torch.maximum(transmission, t0.clamp_min(T0_FLOOR).reshape(1, 1, 1, 1))
     # Plane by plane: onnxruntime's broadcasting of a plane over three channels costs more than three
     # plane-sized operations. The uint8 planes are stacked (a block copy) and left planar: the device
-    # interleaves them (OpenCV's merge takes a sixth of the time of onnxruntime's Transpose, and a
-    # Concat along the last axis copies one byte at a time).
+    # interleaves them with OpenCV's merge, faster than onnxruntime's Transpose (and a Concat along the
+    # last axis copies one byte at a time).
     channels = []
     for c in range(3):
         a = light[:, c].reshape(1, 1, 1, 1)
