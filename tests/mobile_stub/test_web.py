@@ -408,12 +408,12 @@ def test_worker_reads_the_metadata_from_the_model_bytes(tmp_path, visibility_mod
 
 VIEW_GUARD = """
 import { readFileSync } from "node:fs";
-import { keepRoadBright, roadRegion } from "%s";
+import { interleavePlanes, keepRoadBright, roadRegion } from "%s";
 const [path] = process.argv.slice(1);
 const cases = JSON.parse(readFileSync(path, "utf8"));
 const out = cases.map((c) => {
   const frame = new Uint8Array(readFileSync(c.frame));
-  const restored = new Uint8Array(readFileSync(c.restored));
+  const restored = interleavePlanes(new Uint8Array(readFileSync(c.restored)));  // as the worker does
   const region = roadRegion(c.height, c.width, c.band, c.band_top);
   const { view, alpha } = keepRoadBright(frame, restored, c.width, region);
   return { region, alpha, view: Buffer.from(view).toString("base64") };
@@ -440,7 +440,8 @@ def test_page_view_guard_matches_the_runtime(tmp_path):
         ("bright", bright, (20, 44), 10),
     ):
         (tmp_path / f"{name}.f").write_bytes(frame.tobytes())
-        (tmp_path / f"{name}.r").write_bytes(restored.tobytes())
+        # The dehazing graph's layout: (3, H, W) planes.
+        (tmp_path / f"{name}.r").write_bytes(np.ascontiguousarray(np.moveaxis(restored, -1, 0)).tobytes())
         cases.append(
             dict(
                 name=name,
