@@ -1,7 +1,8 @@
 """Where FRIDA's depth-fog sweep errs: the graph's horizon and inflection row against the depth maps'.
 
 Not a test; run it to reproduce the README's paragraph "Why the FRIDA sweep reads low at 200 and 300
-m": `.venv/bin/python -m tests.export.measure_frida_rows [--frida ../shared/data/frida] [--model M]`.
+m": `.venv/bin/python -m tests.export.measure_frida_rows [--frida ../shared/data/frida] [--model M]
+[--airlight 255]`.
 Each clear scene's road plane is fitted to its depth map (1/d = (v − v_h)/λ at the centre columns, as
 `frida_depth_check` does for all scenes at once); a scene whose fit leaves more than 1 % is not a plane
 there and is left out. Fog of each sweep distance is added by the depth map (`add_fog`), the frame goes
@@ -43,6 +44,7 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--frida", default="../shared/data/frida")
     parser.add_argument("--model", default=None)
+    parser.add_argument("--airlight", type=float, default=FRIDA_AIRLIGHT, help="A∞ of the added fog (255)")
     args = parser.parse_args()
     set_exporter(export_on_demand)
     folder = Path(args.frida)
@@ -65,7 +67,7 @@ def main() -> None:
         k = 3.0 / distance
         horizon_errors, row_errors = [], []
         for rgb, depth, (v_h, lam, _) in scenes:
-            result = estimator(add_fog(rgb, depth, k, FRIDA_AIRLIGHT))
+            result = estimator(add_fog(rgb, depth, k, args.airlight))
             if not result.valid or result.v_i is None:
                 continue
             if result.vp_found:
