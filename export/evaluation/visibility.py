@@ -186,22 +186,32 @@ def frida_camera(folder: str | Path) -> Camera:
     )
 
 
-def frida_depth_check(folder: str | Path, camera: Camera) -> tuple[float, float] | None:
-    """λ and v_h of the road fitted to FRIDA's depth maps at the principal point's column, as medians
-    over the scenes (1/d = (v − v_h)/λ below the horizon); None without depth maps."""
-    maps = sorted((Path(folder) / "depth_cm").glob("*.png"))
-    lams, rows = [], []
+def road_plane(depth_m: np.ndarray, camera: Camera) -> tuple[float, float, float] | None:
+    """λ, v_h and the largest relative residual of the road plane 1/d = (v − v_h)/λ fitted to one
+    depth map (m, inf: sky) at the principal point's column (±5 columns, their median), from 20 rows
+    below the camera's horizon down; None where 1/d does not grow down the rows."""
+    v = np.arange(math.ceil(camera.horizon_row()) + 20, camera.height, dtype=np.float64)
     u = round(camera.cx)
-    for path in maps:
-        depth = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if depth is None or depth.shape[:2] != (camera.height, camera.width):
+    inverse = 1.0 / np.median(depth_m[v.astype(int), u - 5 : u + 5].astype(np.float64), axis=1)
+    slope, offset = np.polyfit(v, inverse, 1)
+    if slope <= 0:
+        return None
+    residual = float(np.abs(inverse - (slope * v + offset)).max() / inverse.mean())
+    return 1.0 / slope, -offset / slope, residual
+
+
+def frida_depth_check(folder: str | Path, camera: Camera) -> tuple[float, float] | None:
+    """λ and v_h of the road fitted to FRIDA's depth maps (`road_plane`), as medians over the scenes;
+    None without depth maps."""
+    lams, rows = [], []
+    for path in sorted((Path(folder) / "depth_cm").glob("*.png")):
+        depth = frida_depth_m(path)
+        if depth.shape[:2] != (camera.height, camera.width):
             continue
-        v = np.arange(math.ceil(camera.horizon_row()) + 20, camera.height, dtype=np.float64)
-        inv = 1.0 / np.median(depth[v.astype(int), u - 5 : u + 5].astype(np.float64) / 100.0, axis=1)
-        slope, offset = np.polyfit(v, inv, 1)
-        if slope > 0:
-            lams.append(1.0 / slope)
-            rows.append(-offset / slope)
+        plane = road_plane(depth, camera)
+        if plane is not None:
+            lams.append(plane[0])
+            rows.append(plane[1])
     if not lams:
         return None
     return float(np.median(lams)), float(np.median(rows))

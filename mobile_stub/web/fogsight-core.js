@@ -238,9 +238,9 @@ export class AdvisoryHold {
   /** The shown class and a speed within margin of the shown one (both none: alike). */
   alike(rank, adv) {
     const [shownRank, shown] = [this.shown[1], this.shown[2]];
-    if (adv.category !== shown.category || !Number.isFinite(rank[0]) || !Number.isFinite(shownRank[0])) {
-      return adv.category === shown.category && rank[0] === shownRank[0];
-    }
+    if (adv.category !== shown.category) return false;
+    // no limit: alike only to no limit
+    if (!Number.isFinite(rank[0]) || !Number.isFinite(shownRank[0])) return rank[0] === shownRank[0];
     return Math.abs(rank[0] - shownRank[0]) <= this.margin * shownRank[0];
   }
 

@@ -132,6 +132,7 @@ def estimate_visibility(
     calibrated = cy - focal_px * torch.tan(pitch_deg * (math.pi / 180.0))
     reach = focal_px * math.tan(math.radians(h.vp_pitch_range_deg))
     seed_half_width = t(h.seed_half_width) * width
+    edge_margin = min(h.edge_margin(), h.crop_margin)  # the parts' margin (`roi.split_edges`)
     # Only the rows from roi.first_row down are computed, above H/2 only on the seed window's strip
     # (`roi`); rows are those of the crop below, offset back to the frame's in the outputs.
     roi = region_of_interest(
@@ -143,7 +144,7 @@ def estimate_visibility(
         h.min_side(),
         cx,
         seed_half_width,
-        min(h.edge_margin(), h.crop_margin),
+        edge_margin,
     )
     top_row = roi.first_row
     rows = height - top_row
@@ -151,7 +152,7 @@ def estimate_visibility(
         frame,
         roi,
         height,
-        min(h.edge_margin(), h.crop_margin),
+        edge_margin,
         lambda grey: canny_deriche(
             grey, h.deriche_alpha, t(h.canny_low), t(h.canny_high), h.hysteresis_rounds
         ),

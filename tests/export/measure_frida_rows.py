@@ -3,9 +3,9 @@
 Not a test; run it to reproduce the README's paragraph "Why the FRIDA sweep reads low at 200 and 300
 m": `.venv/bin/python -m tests.export.measure_frida_rows [--frida ../shared/data/frida] [--model M]
 [--airlight 255]`.
-Each clear scene's road plane is fitted to its depth map (1/d = (v − v_h)/λ at the centre columns, as
-`frida_depth_check` does for all scenes at once); a scene whose fit leaves more than 1 % is not a plane
-there and is left out. Fog of each sweep distance is added by the depth map (`add_fog`), the frame goes
+Each clear scene's road plane is fitted to its depth map (`road_plane`, as `frida_depth_check` does
+for the median over the scenes); a scene whose fit leaves more than 1 % is not a plane there and is
+left out. Fog of each sweep distance is added by the depth map (`add_fog`), the frame goes
 through the visibility graph, and the graph's v_h (where it found a vanishing point) and v_i are
 compared with the plane's horizon and its inflection row v_h + kλ/2.
 """
@@ -16,28 +16,14 @@ import argparse
 import statistics
 from pathlib import Path
 
-import numpy as np
-
 from fogsight.export.cli import export_on_demand
 from fogsight.export.evaluation.suite import FRIDA_AIRLIGHT, FRIDA_SWEEP_M, add_fog, frida_depth_m
-from fogsight.export.evaluation.visibility import frida_camera
+from fogsight.export.evaluation.visibility import frida_camera, road_plane
 from fogsight.runtime.images import read_image
 from fogsight.runtime.models import resolve_model, set_exporter
 from fogsight.runtime.visibility import VisibilityEstimator
 
-ROWS = slice(300, 470)  # below the horizon, above the bonnet
-COLUMNS = slice(300, 340)  # around the principal point's column
 MAX_RESIDUAL = 0.01
-
-
-def road_plane(depth_m: np.ndarray) -> tuple[float, float, float]:
-    """(v_h, λ, largest relative residual of 1/d) of the road plane at the centre columns."""
-    rows = np.arange(ROWS.start, ROWS.stop, dtype=np.float64)
-    inverse = 1.0 / np.median(depth_m[ROWS, COLUMNS], axis=1)
-    ok = np.isfinite(inverse) & (inverse > 0)
-    slope, offset = np.polyfit(rows[ok], inverse[ok], 1)
-    residual = np.abs(inverse[ok] - (slope * rows[ok] + offset)).max() / inverse[ok].mean()
-    return -offset / slope, 1.0 / slope, float(residual)
 
 
 def main() -> None:
@@ -53,11 +39,11 @@ def main() -> None:
     scenes = []
     for path in sorted((folder / "clear").glob("*.png")):
         depth = frida_depth_m(folder / "depth_cm" / path.name.replace("LIma", "Dmap"))
-        plane = road_plane(depth)
-        if plane[2] <= MAX_RESIDUAL:
+        plane = road_plane(depth, camera)
+        if plane is not None and plane[2] <= MAX_RESIDUAL:
             scenes.append((read_image(path), depth, plane))
-    horizons = [v_h for _, _, (v_h, _, _) in scenes]
-    lams = [lam for _, _, (_, lam, _) in scenes]
+    lams = [lam for _, _, (lam, _, _) in scenes]
+    horizons = [v_h for _, _, (_, v_h, _) in scenes]
     print(
         f"{len(scenes)} scenes with a road plane: horizon {statistics.median(horizons):.2f} "
         f"(camera model {camera.horizon_row():.2f}), λ {statistics.median(lams):.1f} px "
@@ -66,7 +52,7 @@ def main() -> None:
     for distance in FRIDA_SWEEP_M:
         k = 3.0 / distance
         horizon_errors, row_errors = [], []
-        for rgb, depth, (v_h, lam, _) in scenes:
+        for rgb, depth, (lam, v_h, _) in scenes:
             result = estimator(add_fog(rgb, depth, k, args.airlight))
             if not result.valid or result.v_i is None:
                 continue
