@@ -115,7 +115,10 @@ def test_runtime_refuses_models_it_does_not_understand(dehaze_model, tmp_path):
             "plain",
             [onnx.helper.make_tensor_value_info("x", onnx.TensorProto.FLOAT, [1])],
             [onnx.helper.make_tensor_value_info("y", onnx.TensorProto.FLOAT, [1])],
-        )
+        ),
+        # An opset every onnxruntime the project takes loads (onnx's own default may be newer).
+        opset_imports=[onnx.helper.make_opsetid("", 17)],
+        ir_version=8,
     )
     onnx.save(identity, str(tmp_path / "plain.onnx"))
     with pytest.raises(FogsightError, match="not a fogsight model"):
