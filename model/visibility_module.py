@@ -84,7 +84,7 @@ class VisibilityFrame(nn.Module):
     forward(frame (H, W, 3) uint8 RGB, focal_px, cx, cy, mount_height_m, pitch_deg, tone_gamma
         (all () float32))
         → v_h, vp_score, vanishing_point (2,), v_i, band (2,) int64, band_top int64, fit_error, road,
-        airlight, valid bool, fog bool, k, d_vis, profile (H,) (the others () float32).
+        airlight, valid bool, fog bool, ambiguous bool, k, d_vis, profile (H,) (the others () float32).
     """
 
     def __init__(self, visibility: Visibility):

@@ -173,6 +173,12 @@ VISIBILITY = GraphSpec(
         _scalar("airlight", "grey levels, fitted A∞"),
         _scalar("valid", "a band and an inflection point were found", "bool"),
         _scalar("fog", "valid and v_i > v_h", "bool"),
+        _scalar(
+            "ambiguous",
+            "a band into the sky whose best Koschmieder fit has no error minimum: no inflection point,"
+            " and no evidence of no fog",
+            "bool",
+        ),
         _scalar("k", "1/m, extinction coefficient 2(v_i − v_h)/λ (0 without fog)"),
         _scalar("d_vis", "m, meteorological visibility 3/k (+inf without fog)"),
         TensorSpec(

@@ -70,6 +70,8 @@ class FrameVisibility:
     # (H,) the band's smoothed per-row median grey level the fit used, NaN above the band; None from
     # a model without that output. For the screen.
     profile: np.ndarray | None = None
+    # A band into the sky whose best fit has no error minimum: no inflection point, no evidence of no fog.
+    ambiguous: bool = False
 
     @property
     def separation_px(self) -> float | None:
@@ -145,6 +147,7 @@ def frame_visibility(
         k_per_m=float(out["k"]) if fog else None,
         d_vis_m=d_vis if fog and math.isfinite(d_vis) else None,
         profile=_profile(out.get("profile")),
+        ambiguous=bool(out.get("ambiguous", False)),
     )
 
 
@@ -152,7 +155,8 @@ def says_no_fog(estimate: FrameVisibility, height: int) -> bool:
     """Whether the frame itself is evidence of no fog: its inflection point is not below the horizon,
     or it has a road band without one — one that stops below the horizon (Hautière's criterion: in
     fog the road region merges into the sky) or one whose profile into the sky is no Koschmieder
-    curve (a clear sky's step fails the fit's residual test). A frame without a band measured nothing.
+    curve (a clear sky's step fails the fit's residual test). A frame without a band measured nothing,
+    and so did one whose best fit has no error minimum (``ambiguous``): neither fog nor clear air.
 
     On the randomised suite (README "Visibility on roads it was not tuned on") bands that enter the
     sky without an inflection point are 5 % of the fog drives' settled frames and every frame of 2 of
@@ -160,6 +164,8 @@ def says_no_fog(estimate: FrameVisibility, height: int) -> bool:
     "no fog", below the 99 % target); counting them as "no fog" leaves them unsafe in fog."""
     if estimate.valid:
         return not estimate.fog
+    if estimate.ambiguous:  # a fit of the sky's profile that is no inflection point, nor a clear step
+        return False
     return estimate.band_top < height - 1  # the graph's band_top without a band is the last row
 
 
@@ -211,6 +217,12 @@ class VisibilityTracker:
     ``estimator`` is a `VisibilityEstimator` (or any callable frame → `FrameVisibility`, for tests);
     ``update(frame)`` runs it, ``integrate(estimate)`` takes a per-frame estimate directly.
 
+    The frames of the inflection window vote: the filtered inflection row is reported only while
+    the frames with an inflection point below the horizon are at least as many as those that say
+    "no fog" (`says_no_fog`). The median of the valid rows alone would report one frame's fit
+    through a window of clear frames (and the hold would then confirm it: every tracked frame says
+    fog), so a clear day's occasional fit of its sky's step would set the advisory.
+
     Args:
         camera: the camera of the frames (λ, the calibrated horizon, the resolvable distance).
         horizon_window: N, frames over which the best vanishing point is kept (default 3 s at 25 fps).
@@ -243,7 +255,9 @@ class VisibilityTracker:
         self.horizon = HorizonFilter(camera.horizon_row(), horizon_window, min_consensus)
         self.separation = InflectionFilter(inflection_window, max_hold, min_valid)
         self.min_valid = min_valid
+        # The window's votes: frames that say "no fog", frames with an inflection point below the horizon.
         self._no_fog: deque[bool] = deque(maxlen=inflection_window)
+        self._fog: deque[bool] = deque(maxlen=inflection_window)
         self.frames = 0
 
     def update(self, frame: np.ndarray) -> TrackedVisibility:
@@ -274,9 +288,11 @@ class VisibilityTracker:
             separation = estimate.v_i - reference
         filtered = self.separation.update(separation)
         self._no_fog.append(says_no_fog(estimate, self.camera.height))
+        self._fog.append(estimate.valid and estimate.fog)
+        outvoted = sum(self._no_fog) > sum(self._fog)  # the window says "no fog" more often
         measured = filtered.row is not None or sum(self._no_fog) >= self.min_valid
         v_h = horizon.row
-        v_i = None if filtered.row is None else v_h + filtered.row
+        v_i = None if filtered.row is None or outvoted else v_h + filtered.row
         k = visibility = low = high = None
         if v_i is not None and v_i > v_h:
             k, visibility = self.camera.visibility_from_inflection(v_i, v_h)

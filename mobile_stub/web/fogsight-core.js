@@ -292,6 +292,7 @@ export const ROW_QUANTUM_PX = 0.5; // v_i and v_h are each found to about half a
  * road band without one); a frame without a band measured nothing. */
 export function saysNoFog(estimate, height) {
   if (estimate.valid) return !estimate.fog;
+  if (estimate.ambiguous) return false; // a fit of the sky's profile without an error minimum
   return estimate.band_top < height - 1;
 }
 const scalar = (value) => Number(ArrayBuffer.isView(value) || Array.isArray(value) ? value[0] : value);
@@ -312,6 +313,7 @@ export function frameVisibility(out, minVpLines = DEFAULT_MIN_VP_LINES) {
     band_top: Math.trunc(scalar(out.band_top)),
     valid,
     fog,
+    ambiguous: out.ambiguous === undefined ? false : Boolean(scalar(out.ambiguous)),
     v_i: valid ? scalar(out.v_i) : null,
     k_per_m: fog ? scalar(out.k) : null,
     d_vis_m: fog && Number.isFinite(dVis) ? dVis : null,
@@ -326,6 +328,7 @@ export class VisibilityTracker {
     this.minValid = minValid;
     this.inflectionWindow = inflectionWindow;
     this.noFog = []; // whether each of the last inflectionWindow frames said "no fog"
+    this.fog = []; // whether each of them had an inflection point below the horizon
     this.horizon = new HorizonFilter(horizonRow(camera.cy, camera.focal_px, pitchRad(camera)), horizonWindow, minConsensus);
     this.separation = new InflectionFilter(inflectionWindow, maxHold, minValid);
     this.frames = 0;
@@ -341,10 +344,13 @@ export class VisibilityTracker {
     if (estimate.v_i !== null) separation = estimate.v_i - (estimate.vp_found ? estimate.v_h : horizon.row);
     const filtered = this.separation.update(separation);
     this.noFog.push(saysNoFog(estimate, this.camera.height));
-    if (this.noFog.length > this.inflectionWindow) this.noFog.shift();
-    const measured = filtered.row !== null || this.noFog.filter(Boolean).length >= this.minValid;
+    this.fog.push(estimate.valid && estimate.fog);
+    for (const votes of [this.noFog, this.fog]) if (votes.length > this.inflectionWindow) votes.shift();
+    const noFogVotes = this.noFog.filter(Boolean).length;
+    const outvoted = noFogVotes > this.fog.filter(Boolean).length;
+    const measured = filtered.row !== null || noFogVotes >= this.minValid;
     const vH = horizon.row;
-    const vI = filtered.row === null ? null : vH + filtered.row;
+    const vI = filtered.row === null || outvoted ? null : vH + filtered.row;
     let k = null;
     let visibility = null;
     let low = null;

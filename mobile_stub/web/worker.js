@@ -5,7 +5,7 @@ import { FogLogic, DEFAULT_MIN_VP_LINES, interleavePlanes, keepRoadBright, roadR
 import { checkModel } from "./onnx-metadata.js";
 
 // The outputs the temporal logic reads (runtime/spec.py VISIBILITY declares them, and more).
-const OUTPUTS = ["v_h", "vp_score", "vanishing_point", "v_i", "band", "band_top", "valid", "fog", "k", "d_vis"];
+const OUTPUTS = ["v_h", "vp_score", "vanishing_point", "v_i", "band", "band_top", "valid", "fog", "ambiguous", "k", "d_vis"];
 
 let state = null;
 

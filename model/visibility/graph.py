@@ -52,7 +52,7 @@ class Hyper(NamedTuple):
     band_width: int = 32  # most central band columns of the per-row median
     above_horizon: float = 5.0  # rows the band must rise above the horizon (the region enters the sky)
     min_contrast: float = 8.0  # least fitted A∞ − R of an inflection point, grey levels
-    max_residual: float = 0.04  # most rms residual of a kept fit, as a share of its A∞ − R
+    max_residual: float = 0.06  # most rms residual of a kept fit, as a share of its A∞ − R
     saturated: float = 250.0  # grey level from which a profile row is left out of the fits (clipped)
     fit_grid: int = 24  # inflection candidates on a geometric grid of v_c − v_h (the whole profile)
     profile_sigma: float = 1.5  # rows
@@ -91,6 +91,9 @@ class VisibilityResult(NamedTuple):
     airlight: torch.Tensor  # () fitted A∞, grey levels
     valid: torch.Tensor  # () bool: a band and an inflection point were found
     fog: torch.Tensor  # () bool
+    # () bool: a band into the sky whose best fit has no error minimum (`koschmieder.inflection`):
+    # neither an inflection point nor evidence of no fog
+    ambiguous: torch.Tensor
     k: torch.Tensor  # () extinction coefficient, 1/m (0 without fog)
     d_vis: torch.Tensor  # () meteorological visibility 3/k, m (+∞ without fog)
     # (H,) the band's per-row median grey level, smoothed and made monotone (`monotone_profile`):
@@ -245,6 +248,7 @@ def estimate_visibility(
         airlight=knee.airlight,
         valid=valid > 0.5,
         fog=fog,
+        ambiguous=knee.ambiguous > 0.5,
         k=k,
         d_vis=d_vis,
         profile=curve,

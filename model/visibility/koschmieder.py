@@ -20,6 +20,8 @@ class Inflection(NamedTuple):
     road: torch.Tensor  # () fitted intrinsic road luminance R, grey levels
     airlight: torch.Tensor  # () fitted A∞, grey levels
     found: torch.Tensor  # () 1.0 when a candidate below the horizon was fitted
+    # () 1.0 when the kept candidate's fit error has no minimum near it (see `inflection`): found is 0
+    ambiguous: torch.Tensor
     curve: torch.Tensor  # (H,) the smoothed monotone profile the candidates were taken from
 
 
@@ -211,6 +213,11 @@ def inflection(
     road, A∞ − R ≥ min_contrast, and with max_residual an rms residual of at most that share of
     A∞ − R) the one of least squared error is kept, and v_i is the row of least
     fit error within ±refine_span rows of it (a grid of refine_steps rows, then a parabola's vertex).
+    When that grid's least error is at one of its ends, the error has no minimum there: the candidate
+    was kept because the better fits beyond it fail the tests, not because the profile bends there
+    (a clear sky's step, whose error keeps falling towards the horizon, fits a few rows below it).
+    No inflection point is then found, and the result says `ambiguous`: no fog measured, and no
+    evidence of clear air either.
 
     Args:
         profile: (H,) per-row medians; band: from `widest_band`; v_h: () horizon row.
@@ -221,7 +228,8 @@ def inflection(
         refine_span, refine_steps: the sub-pixel search, rows and grid points (odd, ≥ 3).
         max_residual: () most rms residual of a kept fit over its A∞ − R (None: no limit). A road
             that meets a clear sky at the horizon is a step, not Koschmieder's curve: on the
-            randomised suite its fits leave 4–11 % of the contrast, fog's 1–5 % (README).
+            randomised suite's 300 drives the best fits of clear skies leave a median 8–16 % of the
+            contrast (the least 4–6 %), those of fog that 4 % rejected mostly 4–6 % (README).
         tone_gamma: () the camera's encoding gamma (None: linear levels): the profile is made linear
             in luminance, 255·(I/255)^γ, before the candidates and the fits — Koschmieder's law holds
             for luminance, not for sRGB-encoded levels.
@@ -291,6 +299,9 @@ def inflection(
     spacing = 2.0 * span / (refine_steps - 1)
     grid_error, _, _ = koschmieder_fit(fit, row + offsets)
     at = torch.argmin(grid_error[1:-1]).reshape(1)  # (1,) index of the least error, minus one
+    lowest = torch.argmin(grid_error)
+    ambiguous = found * ((lowest == 0) | (lowest == refine_steps - 1)).to(dtype)
+    found = found - ambiguous
     e0, e1, e2 = (grid_error.index_select(0, at + i) for i in range(3))
     curvature = e0 - 2.0 * e1 + e2
     positive = (curvature > EPS).to(dtype)
@@ -300,7 +311,7 @@ def inflection(
     # One product scales the four outputs: v_i, error, R, A∞ are 0 when nothing was found.
     picked = torch.cat([v_best, error, road, airlight]) * found
     v_i, pick_error, pick_road, pick_air = picked.unbind(0)
-    return Inflection(v_i, pick_error, pick_road, pick_air, found, mono)
+    return Inflection(v_i, pick_error, pick_road, pick_air, found, ambiguous, mono)
 
 
 def lambda_from_horizon(v_h: torch.Tensor, focal_px: torch.Tensor, cy: torch.Tensor, mount_height_m):

@@ -416,9 +416,12 @@ def record_drive(job: tuple) -> dict:
 def frame_verdict(estimate, height: int) -> str:
     """What one integrated frame says: "fog" (an inflection point below the horizon), "above" (one at
     or above it), "sky" (a band into the sky without one), "below" (a band stopping below the
-    horizon) or "none" (no band)."""
+    horizon), "ambiguous" (a band into the sky whose best fit has no error minimum) or "none" (no
+    band)."""
     if estimate.valid:
         return "fog" if estimate.fog else "above"
+    if estimate.ambiguous:
+        return "ambiguous"
     if estimate.band_top >= height - 1:
         return "none"
     return "sky" if estimate.band_top <= estimate.v_h else "below"

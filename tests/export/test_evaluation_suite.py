@@ -112,8 +112,14 @@ SLICE = [  # (index, true visibility m, relative error of the settled estimate)
 # below (README "Visibility on roads it was not tuned on").
 HELD = [  # (index, true visibility m, relative error, unsafe settled frames)
     (4, 36.248, -0.332, 1),
-    (39, 164.649, -0.254, 0),
+    (39, 164.649, -0.242, 0),
 ]
+# Two drives of the 300-drive suite that the fit's residual limit and the tracker's window decided
+# wrongly before the window's vote and the fits without an error minimum (README "Visibility on roads
+# it was not tuned on"): clear drive 272 (1280×720, a clipped sky, a strong S-curve) read "low fog,
+# 520 m" on 11 of its 14 settled frames from sky-step fits 3.3 px below the horizon; fog drive 69
+# (250 m) read "no fog, at least 590 m" on all 14, its fits of 6–7 % residual rejected.
+CLEAR_SKY_FIT, MISSED_FOG = 272, (69, 249.504, -0.004)
 # A clear drive on which the estimator used to find a consistent ~205 m "fog" (a road meeting the sky
 # in a step): its fits on luminance put the inflection point ~2.3 px below the horizon, under what the
 # camera resolves, which is "no fog" with the bound on every settled frame.
@@ -141,3 +147,13 @@ def test_the_onset_no_longer_holds_the_first_frames_figure(visibility_model):
         assert d["width"] == 640 and d["true_m"] == pytest.approx(true_m, abs=1e-3)
         assert d["estimate"] == d["frames"] == 14, index  # an estimate on every settled frame
         assert d["unsafe"] == unsafe and d["relative_error"] == pytest.approx(error, abs=0.01), index
+
+
+def test_a_sky_step_is_no_fog_and_a_fog_of_weaker_fits_is_measured(visibility_model):
+    clear = run_drive(0, CLEAR_SKY_FIT, visibility_model)
+    assert clear["clear"] and clear["width"] == 1280
+    assert clear["fog_class"] == 0 and clear["no_fog"] == clear["frames"] == 14
+    index, true_m, error = MISSED_FOG
+    fog = run_drive(0, index, visibility_model)
+    assert fog["true_m"] == pytest.approx(true_m, abs=1e-3) and fog["no_fog"] == 0 and fog["unsafe"] == 0
+    assert fog["estimate"] == fog["frames"] == 14 and fog["relative_error"] == pytest.approx(error, abs=0.01)

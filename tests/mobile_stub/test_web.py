@@ -115,6 +115,7 @@ def recorded_sequence(frames: int = 400, seed: int = 3) -> list[dict]:
             ),
             "valid": np.bool_(valid),
             "fog": np.bool_(fog),
+            "ambiguous": np.bool_(not valid and rng.random() < 0.3),
             "fit_error": np.float32(rng.uniform(0, 2) if valid else -1.0),
             "road": np.float32(0.3 if valid else -1.0),
             "airlight": np.float32(0.9 if valid else -1.0),

@@ -413,10 +413,30 @@ def test_inflection_of_a_koschmieder_curve(k):
     profile = torch.from_numpy(koschmieder_profile(height, v_h, k, lam))
     band = V.Band(torch.tensor(300), torch.tensor(310), torch.tensor(0), t(1.0))
     knee = V.inflection(profile, band, t(v_h), 8, 1.5, t(0.05), t(8.0))
-    assert float(knee.found) == 1.0
+    assert float(knee.found) == 1.0 and float(knee.ambiguous) == 0.0
     assert abs(float(knee.row) - float(physics.inflection_row(k, v_h, lam))) < 0.15
     assert abs(float(knee.road) - 70) < 1.0 and abs(float(knee.airlight) - 230) < 0.5
     assert float(knee.error) < 0.05
+
+
+def test_a_fit_whose_error_has_no_minimum_is_no_inflection_point():
+    """A road brightening towards the horizon (a lens's shading, say) under a clipped sky: the fit's
+    error keeps falling as the candidate row moves down, and only the rows next to the horizon pass the
+    residual test. The kept candidate is then the edge of what passes, not a bend of the profile: no
+    inflection point is found, and the result says it is ambiguous (neither fog nor clear air)."""
+    height, v_h = 200, 60.0
+    v = np.arange(height, dtype=np.float64)
+    profile = np.where(v < v_h + 1.0, 255.0, 60.0 + 40.0 * (1.0 - (v - v_h) / (height - v_h)))
+    profile[int(v_h)] = 200.0
+    band = V.Band(torch.tensor(0), torch.tensor(5), torch.tensor(0), t(1.0))
+    args = (band, t(v_h), 8, 1.5, t(0.05), t(8.0))
+    knee = V.inflection(
+        torch.from_numpy(profile.astype(np.float32)), *args, max_residual=t(0.06), saturated=250.0, grid=24
+    )
+    assert float(knee.found) == 0.0 and float(knee.ambiguous) == 1.0 and float(knee.row) == 0.0
+    # Without the residual test the least error is found far down the road, a minimum of its grid.
+    loose = V.inflection(torch.from_numpy(profile.astype(np.float32)), *args, saturated=250.0, grid=24)
+    assert float(loose.ambiguous) == 0.0
 
 
 def test_inflection_without_band_or_slope_is_not_found():

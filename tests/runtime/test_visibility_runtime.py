@@ -75,15 +75,35 @@ def test_median_rejects_outliers_and_the_estimate_holds_through_frames_without_o
     for v in (rows_of(50.0), rows_of(50.0), rows_of(500.0), rows_of(50.0), rows_of(20.0)):
         state = t.update(estimate(v))
     assert state.visibility_m == pytest.approx(50.0, rel=1e-9)
+    nothing = dataclasses.replace(estimate(None), band_top=CAMERA.height - 1)  # no band: nothing measured
     for age in range(1, 11):
-        state = t.update(estimate(None))  # no band, no inflection point
+        state = t.update(nothing)
         assert state.fog and state.visibility_m == pytest.approx(50.0, rel=1e-9)
         assert state.inflection_age_frames == age
     short = tracker(max_hold=3)
     short.update(estimate(rows_of(50.0)))
     for _ in range(4):
-        state = short.update(estimate(None))
+        state = short.update(nothing)
     assert not state.fog and state.visibility_m is None  # dropped after max_hold frames
+
+
+def test_the_window_votes_a_fit_outvoted_by_clear_frames_is_not_reported():
+    """One frame's inflection point among frames that say "no fog" (bands into the sky without one,
+    as a clear day's sky step gives) is not reported, and not held; fog is reported again once the
+    frames with an inflection point are at least as many as the clear ones in the window."""
+    into_sky = dataclasses.replace(estimate(None), band_top=int(V_H) - 20)
+    t = tracker(inflection_window=5)
+    for _ in range(4):
+        t.update(into_sky)
+    state = t.update(estimate(rows_of(80.0)))  # 1 fog vote against 4
+    assert not state.fog and state.visibility_m is None and state.measured
+    assert state.advisory.category is FogCategory.NONE
+    state = t.update(into_sky)
+    assert not state.fog  # not held through the clear frames either
+    for expected in (False, True):  # 2 against 3, then 3 against 2
+        state = t.update(estimate(rows_of(80.0)))
+        assert state.fog is expected
+    assert state.visibility_m == pytest.approx(80.0, rel=1e-9)
 
 
 def test_separation_follows_the_pitch_of_each_frame():
