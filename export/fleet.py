@@ -97,6 +97,8 @@ def map_items(
     errors: "raise" — the first failure is raised (a FogsightError as one, in one line) and the rest
         cancelled; "return" — a failed item's result is a FogsightError saying why, the others go on.
     """
+    if ray is None and workers is not None:  # never silently ignored: it sizes a local Ray only
+        raise FogsightError(f"{workers} workers need a Ray to run on: add --ray (a local Ray of that size)")
     items = list(items)
     results: list = [None] * len(items)
 

@@ -17,6 +17,7 @@ import pytest
 from fogsight.export import fleet
 from fogsight.export.cli import main
 from fogsight.mobile_stub.synth import SynthDrive, k_ramp, write_drive
+from fogsight.runtime.errors import FogsightError
 
 from ..conftest import hazy_scene
 from ..runtime.loop_helpers import SMALL, read_jsonl, write_rgb
@@ -189,6 +190,8 @@ def test_map_items_keeps_the_order_and_reports_failures_on_ray_as_here(local_ray
         fleet.map_items(abs, items, ray=fleet.LOCAL) == fleet.map_items(abs, items) == list(map(abs, items))
     )
     words = ["1", "x", "3"]
+    with pytest.raises(FogsightError, match="add --ray"):  # workers size a local Ray, never ignored
+        fleet.map_items(abs, items, workers=2)
     here = fleet.map_items(int, words, errors="return")
     there = fleet.map_items(int, words, ray=fleet.LOCAL, errors="return")
     assert here[::2] == there[::2] == [1, 3]
