@@ -289,8 +289,9 @@ class VisibilityTracker:
         filtered = self.separation.update(separation)
         self._no_fog.append(says_no_fog(estimate, self.camera.height))
         self._fog.append(estimate.valid and estimate.fog)
-        outvoted = sum(self._no_fog) > sum(self._fog)  # the window says "no fog" more often
-        measured = filtered.row is not None or sum(self._no_fog) >= self.min_valid
+        no_fog_votes = sum(self._no_fog)
+        outvoted = no_fog_votes > sum(self._fog)  # the window says "no fog" more often
+        measured = filtered.row is not None or no_fog_votes >= self.min_valid
         v_h = horizon.row
         v_i = None if filtered.row is None or outvoted else v_h + filtered.row
         k = visibility = low = high = None

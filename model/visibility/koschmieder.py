@@ -298,10 +298,12 @@ def inflection(
     offsets = torch.linspace(-1.0, 1.0, refine_steps, device=profile.device) * span
     spacing = 2.0 * span / (refine_steps - 1)
     grid_error, _, _ = koschmieder_fit(fit, row + offsets)
-    at = torch.argmin(grid_error[1:-1]).reshape(1)  # (1,) index of the least error, minus one
     lowest = torch.argmin(grid_error)
+    # At one of the grid's ends the error has no minimum here: nothing found (the outputs below are
+    # then zeroed, so the parabola may take the nearest inner point).
     ambiguous = found * ((lowest == 0) | (lowest == refine_steps - 1)).to(dtype)
     found = found - ambiguous
+    at = (lowest.clamp(1, refine_steps - 2) - 1).reshape(1)  # (1,) index of the least error, minus one
     e0, e1, e2 = (grid_error.index_select(0, at + i) for i in range(3))
     curvature = e0 - 2.0 * e1 + e2
     positive = (curvature > EPS).to(dtype)
