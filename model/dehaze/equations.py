@@ -124,7 +124,9 @@ def max_filter(x: torch.Tensor, size: int, stride: int = 1) -> torch.Tensor:
     else:
         x = F.max_pool2d(x, kernel_size=(1, size), stride=(1, stride), padding=(0, lead), ceil_mode=True)
         x = F.max_pool2d(x, kernel_size=(size, 1), stride=(stride, 1), padding=(lead, 0), ceil_mode=True)
-    return x[:, :, :rows, :cols]
+    # narrow, not a slice: the tracer then sizes the grid by `rows` and `cols` at every frame size (a
+    # slice takes the pool's size, which it only knows for sizes of the traced frame's residue mod s).
+    return x.narrow(2, 0, rows).narrow(3, 0, cols)
 
 
 def min_filter(x: torch.Tensor, size: int, stride: int = 1) -> torch.Tensor:

@@ -41,9 +41,9 @@ def guided_filter(
 
     q = ā·I + b̄ with a = cov(I, p) / (var(I) + ε), b = p̄ − a·Ī over windows of radius r. With
     subsample s > 1 the statistics are taken on `subsample_grid` with radius r // s, and ā, b̄ resized
-    back bilinearly (half-pixel centres). The filter reads the input p only on that grid, so it takes
-    p there. The guide's statistics are computed once for all P inputs, and the window means of
-    stacked planes share one pair of convolutions.
+    back bilinearly (half-pixel centres, `grid_to_frame`). The filter reads the input p only on that
+    grid, so it takes p there. The guide's statistics are computed once for all P inputs, and the window
+    means of stacked planes share one pair of convolutions.
 
     Args:
         guide: (1, 1, H, W) grey image I.
@@ -65,12 +65,53 @@ def guided_filter(
     coefficients = box_mean(torch.cat([a, b], dim=1), size)
     mean_a, mean_b = coefficients[:, 0:1], coefficients[:, 1:2]
     if subsample > 1:
-        # One resize per map, split on the grid: splitting the resized pair would copy two full frames.
-        mean_a, mean_b = (
-            F.interpolate(m, size=guide.shape[-2:], mode="bilinear", align_corners=False)
-            for m in (mean_a, mean_b)
-        )
+        height, width = guide.shape[-2], guide.shape[-1]
+        mean_a, mean_b = (grid_to_frame(m, subsample, height, width) for m in (mean_a, mean_b))
     return mean_a * guide + mean_b
+
+
+def grid_to_frame(x: torch.Tensor, subsample: int, height: int, width: int) -> torch.Tensor:
+    """A map on `subsample_grid` back at the frame's size: bilinear by the grid's factor on both axes
+    (`upsample_by`), cut to height × width. The grid's last point is repeated first, which changes
+    nothing (the border is replicated) and covers the frames whose size is 1 more than a multiple of
+    the factor, where factor × the grid is one short.
+
+    Args:
+        x: (N, C, h, w) on the grid of a (height, width) frame.
+    Returns:
+        (N, C, height, width).
+    """
+    x = torch.cat([x, x[..., -1:]], dim=-1)
+    x = upsample_by(x, subsample, -1)[..., :width]
+    x = torch.cat([x, x[..., -1:, :]], dim=-2)
+    return upsample_by(x, subsample, -2)[..., :height, :]
+
+
+def upsample_by(x: torch.Tensor, factor: int, dim: int) -> torch.Tensor:
+    """Bilinear upsampling by a whole factor along one axis, half-pixel centres and replicated borders
+    (`F.interpolate(..., scale_factor=factor, mode="bilinear", align_corners=False)` on that axis).
+
+    Output i·factor + p lies (p + 0.5)/factor − 0.5 of a step from input i, so each phase p is input i
+    blended with one neighbour by a constant weight, and the phases are interleaved by a stack: in
+    onnxruntime this is about 0.6 × the time of a Resize to the frame (whose general sampling
+    positions it cannot assume), and the stack along the rows is a block copy.
+
+    Args:
+        x: any shape; dim: the axis to upsample (negative).
+    Returns:
+        x's shape with factor × the size along dim.
+    """
+
+    def cut(part: slice) -> torch.Tensor:
+        return x[(..., part) + (slice(None),) * (-dim - 1)]
+
+    previous = torch.cat([cut(slice(0, 1)), cut(slice(0, -1))], dim=dim) - x
+    following = torch.cat([cut(slice(1, None)), cut(slice(-1, None))], dim=dim) - x
+    phases = []
+    for p in range(factor):
+        offset = (p + 0.5) / factor - 0.5
+        phases.append(x + offset * following if offset > 0 else x - offset * previous)
+    return torch.stack(phases, dim=dim).flatten(dim - 1, dim)  # (..., n, factor, ...) → (..., n·factor, ...)
 
 
 def guided_filter_min_side(radius: int, subsample: int) -> int:

@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
+F = torch.nn.functional
 
 from fogsight.model import dehaze as ops  # noqa: E402
+from fogsight.model.dehaze.guided import grid_to_frame  # noqa: E402
 from fogsight.model.modules import Dehaze  # noqa: E402
 from fogsight.runtime import physics  # noqa: E402
 
@@ -176,6 +178,21 @@ def test_strided_min_filter_is_the_grid_of_the_full_one(stride):
     torch.testing.assert_close(
         ops.min_filter(plane, 15, stride), ops.subsample_grid(ops.min_filter(plane, 15), stride)
     )
+
+
+@pytest.mark.parametrize("stride", [2, 3, 4])
+@pytest.mark.parametrize(("height", "width"), [(44, 60), (45, 61), (46, 62), (47, 63)])
+def test_grid_upsampling_is_bilinear_by_the_stride_cut_to_the_frame(stride, height, width):
+    # Every size residue mod 4, including the one where stride × the grid is a row and a column short.
+    grid = ops.subsample_grid(torch.rand(2, 1, height, width), stride)
+    ours = grid_to_frame(grid, stride, height, width)
+    assert ours.shape == (2, 1, height, width)
+    padded = F.pad(grid, (0, 1, 0, 1), mode="replicate")
+    theirs = torch.nn.functional.interpolate(
+        padded, scale_factor=stride, mode="bilinear", align_corners=False
+    )
+    # torch places the samples at a float32 1/stride (for 3 not exact: about 1e-6 of a step off).
+    torch.testing.assert_close(ours, theirs[..., :height, :width], atol=3e-7 if stride != 3 else 2e-6, rtol=0)
 
 
 def test_grey_guide_is_the_bt601_luma_of_physics_and_of_the_frame_path():

@@ -14,7 +14,8 @@ def fast_guided_filter(
     guide: np.ndarray, src: np.ndarray, radius: int, eps: float, subsample: int
 ) -> np.ndarray:
     """He & Sun's fast guided filter: statistics on every s-th pixel from (s − 1) // 2, box means of
-    radius r // s with reflect-101 borders, the coefficients resized back bilinearly, q = ā·I + b̄."""
+    radius r // s with reflect-101 borders, the coefficients upsampled bilinearly by s (half-pixel
+    centres) and cut to the frame, q = ā·I + b̄."""
     height, width = guide.shape
     offset = (subsample - 1) // 2
     g, p = guide[offset::subsample, offset::subsample], src[offset::subsample, offset::subsample]
@@ -29,8 +30,18 @@ def fast_guided_filter(
     b = mean_p - a * mean_g
     mean_a, mean_b = box(a), box(b)
     if subsample > 1:
-        mean_a = cv2.resize(mean_a, (width, height), interpolation=cv2.INTER_LINEAR)
-        mean_b = cv2.resize(mean_b, (width, height), interpolation=cv2.INTER_LINEAR)
+        # ×s, cut to the frame; where s × the grid is one short, its last point repeated first.
+        short = (int(subsample * mean_a.shape[0] < height), int(subsample * mean_a.shape[1] < width))
+        mean_a, mean_b = (
+            cv2.resize(
+                np.pad(m, ((0, short[0]), (0, short[1])), mode="edge"),
+                None,
+                fx=subsample,
+                fy=subsample,
+                interpolation=cv2.INTER_LINEAR,
+            )[:height, :width]
+            for m in (mean_a, mean_b)
+        )
     return mean_a * guide + mean_b
 
 
