@@ -160,6 +160,9 @@ def _add_bench_visibility(what) -> None:
     loop.add_argument("--threads", default="1,2", help="onnxruntime threads per session (default 1,2)")
     loop.add_argument("--size", default="640x480", help="WxH (default 640x480)")
     loop.add_argument("--distinct", type=int, default=50, help="distinct frames rendered (default 50)")
+    loop.add_argument(
+        "--fade-every", type=int, default=25, help="FADE every N frames with dehazing, 0: none (default 25)"
+    )
     _add_json(loop)
     loop.set_defaults(
         func=_call(
@@ -169,6 +172,7 @@ def _add_bench_visibility(what) -> None:
             "threads",
             "size",
             "distinct",
+            "fade_every",
             json_path="json",
         )
     )

@@ -51,9 +51,9 @@ def drive_frames(camera: Camera, distinct: int) -> list[np.ndarray]:
     return [drive.render(i)[0] for i in range(distinct)]
 
 
-def _pipeline(camera: Camera, threads: int, dehaze: bool) -> FogPipeline:
-    models = {f"{graph}_model": path for graph, path in pipeline_models(dehaze).items()}
-    pipeline = FogPipeline(camera, threads=threads, **models)
+def _pipeline(camera: Camera, threads: int, dehaze: bool, fade_every: int = 25) -> FogPipeline:
+    models = {f"{graph}_model": path for graph, path in pipeline_models(dehaze, fade_every).items()}
+    pipeline = FogPipeline(camera, threads=threads, fade_every=max(1, fade_every), **models)
     pipeline.warm_up()
     return pipeline
 
@@ -75,12 +75,16 @@ def bench_loop(
     size: str = "640x480",
     distinct: int = 50,
     json_path: str | None = None,
+    fade_every: int = 25,
 ) -> int:
     """The app loop's fps and latency for each thread count, with and without dehazing (and FADE every
-    25 frames); the median of ``repeats`` runs of ``frames`` frames each. With dehazing the whole
-    frame's time is also given as a share of the numpy/OpenCV dehazing reference's alone (the last
-    row of `fogsight bench dehaze`, on its frame), timed just before and after each run: the median
-    over the runs of each run's share (a ratio that survives a change of load between runs)."""
+    ``fade_every`` frames, 0: none; the targets are judged at the app's default, 25); the median of
+    ``repeats`` runs of ``frames`` frames each. With dehazing the whole frame's time is also given as a
+    share of the numpy/OpenCV dehazing reference's alone (the last row of `fogsight bench dehaze`, on
+    its frame), timed just before and after each run: the median over the runs of each run's share (a
+    ratio that survives a change of load between runs)."""
+    if fade_every < 0:
+        raise FogsightError(f"--fade-every must be >= 0 (got {fade_every})")
     camera = bench_camera(*parse_size(size))
     images = drive_frames(camera, distinct)
     reference = reference_dehazing()
@@ -88,14 +92,22 @@ def bench_loop(
     report = Report(
         "loop",
         f"app loop at {camera.width}×{camera.height}: {frames} frames per run (every frame, no camera "
-        f"clock), median of {repeats} runs; with dehazing also FADE every 25 frames",
-        {"frames": frames, "repeats": repeats, "threads": threads, "size": size, "distinct": distinct},
+        f"clock), median of {repeats} runs; with dehazing "
+        + (f"also FADE every {fade_every} frames" if fade_every else "and no FADE"),
+        {
+            "frames": frames,
+            "repeats": repeats,
+            "threads": threads,
+            "size": size,
+            "distinct": distinct,
+            "fade_every": fade_every,
+        },
     )
     for count in _parse_threads(threads):
         for dehaze in (False, True):
             runs, reference_ms, shares_of_runs = [], [], []
             for _ in range(repeats):  # a fresh pipeline each time: the filters start empty
-                pipeline = _pipeline(camera, count, dehaze)
+                pipeline = _pipeline(camera, count, dehaze, fade_every)
                 timed = dehaze and reference is not None
                 if timed:  # the reference just before and just after the run: the same load
 
@@ -122,15 +134,15 @@ def bench_loop(
                 p95_latency_ms=middle.p95_latency_ms,
                 **shares,
             )
-            if count == 1 and (camera.width, camera.height) == (640, 480):
+            if count == 1 and (camera.width, camera.height) == (640, 480) and fade_every == 25:
                 report.figure("fps_1_thread_dehaze" if dehaze else "fps_1_thread", fps)
                 if shares:
                     report.figure("frame_over_reference_dehaze", shares["frame_over_reference"])
     if reference is None:
         report.note("the numpy/OpenCV reference was not timed (a test oracle, in a source checkout's tests/)")
     report.note(
-        "frame_over_reference: 1 / fps (the whole frame, FADE included) over the reference's ms just "
-        "before and after the same run; the median over the runs"
+        "frame_over_reference: 1 / fps (the whole frame, FADE's frames included) over the reference's ms "
+        "just before and after the same run; the median over the runs"
     )
     return report.finish(json_path, float_format="{:.2f}")
 

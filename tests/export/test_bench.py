@@ -79,3 +79,25 @@ def test_bench_soak_reports_memory_growth(visibility_model, tmp_path, capsys, mo
     document = json.loads(out_json.read_text())
     assert [row["frame"] for row in document["rows"]] == [2, 4, 6]
     assert "rss_growth_mb" in document["figures"] and document["targets"][0]["figure"] == "rss_growth_mb"
+
+
+def test_bench_loop_runs_without_fade_and_judges_only_the_default(
+    visibility_model, dehaze_model, tmp_path, capsys, monkeypatch
+):
+    from fogsight.runtime import models
+
+    paths = {"visibility": visibility_model, "dehaze": dehaze_model}
+    monkeypatch.setattr(models, "default_model_path", paths.__getitem__)  # no FADE model is asked for
+    out_json = tmp_path / "loop.json"
+    args = ["bench", "loop", "--frames", "4", "--repeats", "1", "--threads", "1", "--size", "64x48"]
+    assert main([*args, "--distinct", "2", "--fade-every", "0", "--json", str(out_json)]) == 0
+    document = json.loads(out_json.read_text())
+    assert document["settings"]["fade_every"] == 0 and "no FADE" in capsys.readouterr().out
+    assert [row["dehaze"] for row in document["rows"]] == ["no", "yes"]
+    assert document["rows"][1]["frame_over_reference"] > 0
+    assert document["targets"] == []  # judged at 640x480 with FADE every 25 frames only
+
+
+def test_bench_loop_rejects_a_negative_fade_cadence(capsys):
+    assert main(["bench", "loop", "--fade-every", "-1"]) == 2
+    assert "--fade-every must be >= 0" in capsys.readouterr().err
