@@ -327,7 +327,12 @@ def _add_ray(p) -> None:
         help="spread the work over Ray (fleet extra): a local Ray on this machine's cores, or the cluster "
         "at ADDRESS (auto, ray://head:10001)",
     )
-    p.add_argument("--workers", type=int, default=None, help="CPUs of a local Ray (default: all cores)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="with --ray: CPUs of a local Ray (default: all cores); without: local processes (default: 1)",
+    )
 
 
 def _add_web(sub) -> None:

@@ -87,8 +87,10 @@ def map_items(
 ) -> list:
     """``fn(item)`` — or ``fn(item, shared)`` — for every item; the results in the items' order.
 
-    ray: None runs here, item after item; "local" a Ray on this machine with ``workers`` CPUs (default
-        all cores); anything else is the address of a Ray cluster ("auto", "ray://head:10001").
+    ray: None runs here, item after item, or with ``workers`` > 1 in that many processes of this
+        machine (no Ray needed; a worker that dies is not retried); "local" a Ray on this machine
+        with ``workers`` CPUs (default all cores); anything else is the address of a Ray cluster
+        ("auto", "ray://head:10001").
         Each item is a task of one CPU; one whose worker process dies runs again (up to 3 times), so
         ``fn`` must write nothing, or only atomically. ``fn`` must be importable (a module's function).
     shared: one object every call receives (put into Ray's object store once, e.g. the model files).
@@ -97,8 +99,8 @@ def map_items(
     errors: "raise" — the first failure is raised (a FogsightError as one, in one line) and the rest
         cancelled; "return" — a failed item's result is a FogsightError saying why, the others go on.
     """
-    if ray is None and workers is not None:  # never silently ignored: it sizes a local Ray only
-        raise FogsightError(f"{workers} workers need a Ray to run on: add --ray (a local Ray of that size)")
+    if workers is not None and workers < 1:
+        raise FogsightError(f"--workers must be at least 1 (got {workers})")
     items = list(items)
     results: list = [None] * len(items)
 
@@ -107,6 +109,8 @@ def map_items(
         if on_result:
             on_result(index, result)
 
+    if ray is None and workers is not None and workers > 1:
+        return _map_in_processes(fn, items, workers, shared, finish, errors, results)
     if ray is None:
         for index, item in enumerate(items):
             try:
@@ -145,6 +149,33 @@ def map_items(
     finally:
         for ref in pending:  # Ctrl-C or a failure: what still runs is stopped
             module.cancel(ref, force=True)
+    return results
+
+
+def _map_in_processes(fn, items, workers, shared, finish, errors, results) -> list:
+    """`map_items` over ``workers`` local processes (spawned: the workers start clean of this
+    process's threads and sessions)."""
+    import concurrent.futures
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context) as pool:
+        extra = () if shared is _NOTHING else (shared,)  # the sentinel would not survive pickling
+        futures = {pool.submit(_call, fn, item, *extra): index for index, item in enumerate(items)}
+        try:
+            for future in concurrent.futures.as_completed(futures):
+                try:
+                    result = future.result()
+                except concurrent.futures.process.BrokenProcessPool as error:
+                    raise FogsightError(f"a worker process died: {first_line(error)}") from None
+                except Exception as error:
+                    if errors == "raise":
+                        raise
+                    result = _one_line(error)
+                finish(futures[future], result)
+        finally:
+            for future in futures:  # Ctrl-C or a failure: what has not started is dropped
+                future.cancel()
     return results
 
 

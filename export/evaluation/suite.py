@@ -178,9 +178,10 @@ def run_suite(
     ray: str | None = None,
     workers: int | None = None,
 ) -> list[dict]:
-    """Drives 0..count−1 of suite ``seed``, here or spread over Ray (`fogsight.export.fleet.map_items`:
-    ``ray`` "local" or a cluster's address); each drive is a function of its seed and index alone, so
-    the results, in index order, do not depend on where they ran."""
+    """Drives 0..count−1 of suite ``seed``, here, over ``workers`` local processes or spread over Ray
+    (`fogsight.export.fleet.map_items`: ``ray`` "local" or a cluster's address); each drive is a
+    function of its seed and index alone, so the results, in index order, do not depend on where they
+    ran."""
     from fogsight.export.fleet import map_items
 
     jobs = [(seed, i, str(model), frames, settle) for i in range(count)]
@@ -449,6 +450,8 @@ def eval_suite(
     drives = run_suite(count, seed, model, _progress, ray=ray, workers=workers)
     seconds = time.perf_counter() - started
     where = "this process" if ray is None else f"Ray ({ray})"
+    if ray is None and workers and workers > 1:
+        where = f"{workers} local processes"
     print(
         f"suite {seed}: {count} drives of {SUITE_FRAMES} frames, "
         f"scored over frames {SUITE_SETTLE}..{SUITE_FRAMES - 1} ({seconds:.0f} s on {where})"

@@ -190,12 +190,27 @@ def test_map_items_keeps_the_order_and_reports_failures_on_ray_as_here(local_ray
         fleet.map_items(abs, items, ray=fleet.LOCAL) == fleet.map_items(abs, items) == list(map(abs, items))
     )
     words = ["1", "x", "3"]
-    with pytest.raises(FogsightError, match="add --ray"):  # workers size a local Ray, never ignored
-        fleet.map_items(abs, items, workers=2)
     here = fleet.map_items(int, words, errors="return")
     there = fleet.map_items(int, words, ray=fleet.LOCAL, errors="return")
     assert here[::2] == there[::2] == [1, 3]
     assert str(here[1]) == str(there[1]) and str(here[1]).startswith("ValueError: invalid literal")
+
+
+def test_map_items_in_local_processes_keeps_the_order_and_reports_failures_as_here():
+    items = [3, -1, 4, -1, 5, -9, 2, -6]
+    seen = []
+    in_processes = fleet.map_items(abs, items, workers=2, on_result=lambda i, r: seen.append(i))
+    assert in_processes == list(map(abs, items)) and sorted(seen) == list(range(len(items)))
+    words = ["1", "x", "3"]
+    here, there = (
+        fleet.map_items(int, words, errors="return"),
+        fleet.map_items(int, words, workers=2, errors="return"),
+    )
+    assert here[::2] == there[::2] == [1, 3] and str(here[1]) == str(there[1])
+    with pytest.raises(ValueError, match="invalid literal"):
+        fleet.map_items(int, words, workers=2)
+    with pytest.raises(FogsightError, match="--workers must be at least 1"):
+        fleet.map_items(abs, items, workers=0)
 
 
 def test_tune_per_image_on_ray_finds_the_same_parameters(local_ray, tmp_path, capsys):
