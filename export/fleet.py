@@ -682,14 +682,17 @@ def batch_drives(
 def tune_files(
     *, ray: str | None = None, workers: int | None = None, per_image: bool = False, **options
 ) -> int:
-    """``fogsight tune``: with ``per_image`` and ``ray`` the images are tuned on the Ray workers;
-    ``options``: the other keyword arguments of `fogsight.model.tuning.tune_files`."""
+    """``fogsight tune``: with ``per_image`` and ``ray`` the images are tuned on the Ray workers, with
+    ``workers`` > 1 and no ``ray`` in that many local processes; ``options``: the other keyword
+    arguments of `fogsight.model.tuning.tune_files`."""
     from fogsight.model import tuning
 
-    if ray is None:
+    if ray is None and workers in (None, 1):
         return tuning.tune_files(per_image=per_image, **options)
     if not per_image:
-        raise FogsightError("--ray spreads the images of --per-image over the workers: add --per-image")
+        raise FogsightError(
+            "--ray and --workers spread the images of --per-image over the workers: add --per-image"
+        )
 
     def mapper(fn, jobs):
         return map_items(fn, jobs, ray=ray, workers=workers)

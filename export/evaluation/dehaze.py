@@ -144,13 +144,15 @@ def eval_dehaze(
                 sample, particles, iters, seed=0, fade=fade, objective=objective
             ).params
 
-    if per_image and ray is not None:  # every image's swarm on the Ray workers, the same seeded search
+    spread = ray is not None or workers not in (None, 1)
+    if per_image and spread:  # every image's swarm on the workers, the same seeded search
         from fogsight.export.fleet import map_items
         from fogsight.model.tuning import TuneJob, tune_job
 
         every = [path for paths in hazy.values() for path in paths]
         jobs = [TuneJob([str(p)], [frames[p]], particles, iters, 0, 0, objective) for p in every]
-        print(f"tuning {len(jobs)} images on Ray ({ray}) ...", file=sys.stderr, flush=True)
+        where = f"Ray ({ray})" if ray is not None else f"{workers} local processes"
+        print(f"tuning {len(jobs)} images on {where} ...", file=sys.stderr, flush=True)
         results = map_items(tune_job, jobs, ray=ray, workers=workers)
         own_params.update({p: r.params for p, r in zip(every, results, strict=True)})
 
@@ -177,7 +179,7 @@ def eval_dehaze(
             input_fades.append(input_fade)
             line = f"{path.name:<24}{input_fade:>8.3f}"
             restored_all = []
-            if per_image and ray is None:
+            if per_image and not spread:
                 print(f"{path}: tuning ...", file=sys.stderr, flush=True)
                 image = frame_to_image(torch.from_numpy(frame))
                 own_params[path] = tune(

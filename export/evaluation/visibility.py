@@ -348,6 +348,9 @@ def eval_visibility(
         from .suite import eval_suite
 
         return eval_suite(suite, seed=seed, model=model, frida=frida, threads=threads, **suite_options)
+    given = [f"--{name}" for name, value in suite_options.items() if value is not None]
+    if given:  # never silently ignored
+        raise FogsightError(f"{', '.join(given)}: only with --suite")
     if frames < 1 or not 0 <= settle < frames:
         raise FogsightError("--frames must be >= 1 and --settle in 0..frames-1")
     cam = load_camera(camera) if camera else DEFAULT_CAMERA

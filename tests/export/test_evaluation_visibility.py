@@ -62,6 +62,9 @@ def test_eval_visibility_rejects_bad_options(visibility_model, capsys):
     assert "--settle" in capsys.readouterr().err
     with pytest.raises(FogsightError):
         parse_ks("0.03,0.5")
+    # the suite's options without --suite: an error, never ignored
+    assert main(["eval", "visibility", "--workers", "2", "--jsonl", "x.jsonl"]) == 2
+    assert "--jsonl, --workers: only with --suite" in capsys.readouterr().err
 
 
 def test_export_visibility_writes_the_model_with_the_camera(tmp_path, capsys):

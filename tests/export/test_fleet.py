@@ -213,18 +213,32 @@ def test_map_items_in_local_processes_keeps_the_order_and_reports_failures_as_he
         fleet.map_items(abs, items, workers=0)
 
 
-def test_tune_per_image_on_ray_finds_the_same_parameters(local_ray, tmp_path, capsys):
+def _tune_here_and_there(tmp_path, capsys, *where: str) -> None:
+    """`fogsight tune --per-image` of two images in this process and with ``where``: the same search."""
     pytest.importorskip("torch")
     images = [str(write_rgb(tmp_path / f"hazy{i}.png", hazy_scene(40, 48, seed=i))) for i in range(2)]
     settings = ["--per-image", "--particles", "4", "--iters", "2", "--seed", "3"]
     assert main(["tune", *images, "--out", str(tmp_path / "here.json"), *settings]) == 0
-    assert main(["tune", *images, "--out", str(tmp_path / "ray.json"), *settings, "--ray"]) == 0
+    assert main(["tune", *images, "--out", str(tmp_path / "there.json"), *settings, *where]) == 0
     capsys.readouterr()
     for i in range(2):
         here = json.loads((tmp_path / f"here-hazy{i}.json").read_text())
-        there = json.loads((tmp_path / f"ray-hazy{i}.json").read_text())
+        there = json.loads((tmp_path / f"there-hazy{i}.json").read_text())
         for key in ("W_d", "omega", "t0", "fade", "input_fade", "history", "images"):
             assert there[key] == here[key], key
+
+
+def test_tune_per_image_on_ray_finds_the_same_parameters(local_ray, tmp_path, capsys):
+    _tune_here_and_there(tmp_path, capsys, "--ray")
+
+
+def test_tune_per_image_in_local_processes_finds_the_same_parameters(tmp_path, capsys):
+    _tune_here_and_there(tmp_path, capsys, "--workers", "2")
+    # never silently one process: --workers spreads the images of --per-image only
+    assert (
+        main(["tune", str(tmp_path / "hazy0.png"), "--out", str(tmp_path / "x.json"), "--workers", "2"]) == 2
+    )
+    assert "add --per-image" in capsys.readouterr().err
 
 
 def test_bench_fleet_reports_every_setting_and_the_fleet_on_paper(local_ray, visibility_model, capsys):
