@@ -331,7 +331,8 @@ def _add_ray(p) -> None:
         "--workers",
         type=int,
         default=None,
-        help="with --ray: CPUs of a local Ray (default: all cores); without: local processes (default: 1)",
+        help="with --ray: CPUs of a local Ray (default: all cores); without: local processes (default: 1; "
+        "one per core for eval visibility --suite)",
     )
 
 

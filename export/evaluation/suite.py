@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import statistics
 import sys
 import time
@@ -441,9 +442,12 @@ def eval_suite(
     ray: str | None = None,
     workers: int | None = None,
 ) -> int:
-    """``fogsight eval visibility --suite N``: the table per bin and camera class, the targets."""
+    """``fogsight eval visibility --suite N``: the table per bin and camera class, the targets. Without
+    ``ray`` or ``workers`` the drives run in one local process per core (at most one per drive)."""
     if count < 1:
         raise FogsightError("--suite must be at least 1 drive")
+    if ray is None and workers is None:
+        workers = min(count, os.cpu_count() or 1)
     model_arg = model
     model = resolve_model("visibility", model_arg)
     started = time.perf_counter()
