@@ -70,6 +70,18 @@ def connect(address: str = LOCAL, workers: int | None = None):
     return ray
 
 
+def in_processes(ray: str | None, workers: int | None) -> bool:
+    """Whether `map_items` runs the items in local processes: no Ray, more than one worker."""
+    return ray is None and workers is not None and workers > 1
+
+
+def where(ray: str | None, workers: int | None) -> str:
+    """Where `map_items` runs the items, for a message."""
+    if ray is not None:
+        return f"Ray ({ray})"
+    return f"{workers} local processes" if in_processes(ray, workers) else "this process"
+
+
 def _call(fn: Callable, item: Any, shared: Any = _NOTHING) -> Any:
     return fn(item) if shared is _NOTHING else fn(item, shared)
 
@@ -95,7 +107,7 @@ def map_items(
         ``fn`` must write nothing, or only atomically. ``fn`` must be importable (a module's function).
     shared: one object every call receives (put into Ray's object store once, e.g. the model files).
     on_result(index, result): called here as each item finishes, in the order they finish.
-    max_in_flight: at most this many items submitted at a time (default: all at once).
+    max_in_flight: on Ray, at most this many items submitted at a time (default: all at once).
     errors: "raise" — the first failure is raised (a FogsightError as one, in one line) and the rest
         cancelled; "return" — a failed item's result is a FogsightError saying why, the others go on.
     """
@@ -109,7 +121,7 @@ def map_items(
         if on_result:
             on_result(index, result)
 
-    if ray is None and workers is not None and workers > 1:
+    if in_processes(ray, workers):
         return _map_in_processes(fn, items, workers, shared, finish, errors, results)
     if ray is None:
         for index, item in enumerate(items):
@@ -644,10 +656,9 @@ def batch_drives(
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise FogsightError(f"{out}: exists and is not a folder")
-    where = "this process" if ray is None else f"Ray ({ray})"
     if ray is not None:
         connect(ray, workers)  # before the clock starts: Ray takes seconds to come up
-    print(f"{len(drives)} drives on {where}; records into {out}", file=sys.stderr)
+    print(f"{len(drives)} drives on {where(ray, workers)}; records into {out}", file=sys.stderr)
     progress = BatchProgress()
     try:
         batch = run_batch(drives, out, settings, ray=ray, workers=workers, resume=resume, progress=progress)
@@ -687,7 +698,7 @@ def tune_files(
     arguments of `fogsight.model.tuning.tune_files`."""
     from fogsight.model import tuning
 
-    if ray is None and workers in (None, 1):
+    if ray is None and not in_processes(ray, workers):
         return tuning.tune_files(per_image=per_image, **options)
     if not per_image:
         raise FogsightError(

@@ -144,15 +144,15 @@ def eval_dehaze(
                 sample, particles, iters, seed=0, fade=fade, objective=objective
             ).params
 
-    spread = ray is not None or workers not in (None, 1)
+    from fogsight.export.fleet import in_processes, map_items, where
+
+    spread = ray is not None or in_processes(ray, workers)
     if per_image and spread:  # every image's swarm on the workers, the same seeded search
-        from fogsight.export.fleet import map_items
         from fogsight.model.tuning import TuneJob, tune_job
 
         every = [path for paths in hazy.values() for path in paths]
         jobs = [TuneJob([str(p)], [frames[p]], particles, iters, 0, 0, objective) for p in every]
-        where = f"Ray ({ray})" if ray is not None else f"{workers} local processes"
-        print(f"tuning {len(jobs)} images on {where} ...", file=sys.stderr, flush=True)
+        print(f"tuning {len(jobs)} images on {where(ray, workers)} ...", file=sys.stderr, flush=True)
         results = map_items(tune_job, jobs, ray=ray, workers=workers)
         own_params.update({p: r.params for p, r in zip(every, results, strict=True)})
 

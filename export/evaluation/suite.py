@@ -446,6 +446,8 @@ def eval_suite(
     ``ray`` or ``workers`` the drives run in one local process per core (at most one per drive)."""
     if count < 1:
         raise FogsightError("--suite must be at least 1 drive")
+    from fogsight.export.fleet import where
+
     if ray is None and workers is None:
         workers = min(count, os.cpu_count() or 1)
     model_arg = model
@@ -453,12 +455,9 @@ def eval_suite(
     started = time.perf_counter()
     drives = run_suite(count, seed, model, _progress, ray=ray, workers=workers)
     seconds = time.perf_counter() - started
-    where = "this process" if ray is None else f"Ray ({ray})"
-    if ray is None and workers and workers > 1:
-        where = f"{workers} local processes"
     print(
         f"suite {seed}: {count} drives of {SUITE_FRAMES} frames, "
-        f"scored over frames {SUITE_SETTLE}..{SUITE_FRAMES - 1} ({seconds:.0f} s on {where})"
+        f"scored over frames {SUITE_SETTLE}..{SUITE_FRAMES - 1} ({seconds:.0f} s on {where(ray, workers)})"
     )
     summary = summarise(drives)
     print_summary(summary)
