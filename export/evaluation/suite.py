@@ -364,8 +364,12 @@ def frida_sweep(estimator: VisibilityEstimator, folder: Path) -> dict[float, lis
 
 
 def cityscapes_scene(folder: Path) -> tuple[np.ndarray, np.ndarray, Camera] | None:
-    """The Cityscapes street (hood rows cut off), its depth in m (invalid: the road plane below the
-    horizon, inf above) and its camera; None when the files are absent."""
+    """The Cityscapes street, its depth in m and its camera; None when the files are absent.
+
+    The frame is cut to what the stereo measured: the hood's rows, and the border columns without a
+    disparity on any row (the stereo's margins; filled, they would draw the fog's edge as a vertical
+    line). A disparity of 0 (no match) or none is a pixel without depth: the road plane below the
+    horizon (nothing on a ray below it lies beyond the road), the sky above."""
     stem = "aachen_000001_000019"
     paths = [folder / f"{stem}_{name}" for name in ("leftImg8bit.png", "disparity.png", "camera.json")]
     if not all(p.is_file() for p in paths):
@@ -376,15 +380,19 @@ def cityscapes_scene(folder: Path) -> tuple[np.ndarray, np.ndarray, Camera] | No
     fx, u0, v0 = calib["intrinsic"]["fx"], calib["intrinsic"]["u0"], calib["intrinsic"]["v0"]
     pitch, height_m = calib["extrinsic"]["pitch"], calib["extrinsic"]["z"]
     keep = round(bgr.shape[0] * (1.0 - HOOD_SHARE))
-    disparity = (raw.astype(np.float32) - 1.0) / 256.0
+    measured = raw[:keep] > 1  # (value − 1) / 256 px: 0 is invalid, 1 a disparity of 0
+    columns = np.flatnonzero(measured.any(axis=0))
+    first, last = int(columns[0]), int(columns[-1]) + 1
+    disparity = (raw[:keep, first:last].astype(np.float32) - 1.0) / 256.0
     with np.errstate(divide="ignore"):
-        depth = np.where(raw > 0, calib["extrinsic"]["baseline"] * fx / np.maximum(disparity, 1e-3), np.nan)
-    camera = Camera(bgr.shape[1], keep, fx, u0, v0, height_m, math.degrees(pitch))
-    rows = np.arange(bgr.shape[0], dtype=np.float32)[:, None]
+        depth = calib["extrinsic"]["baseline"] * fx / np.maximum(disparity, 1e-3)
+    camera = Camera(last - first, keep, fx, u0 - first, v0, height_m, math.degrees(pitch))
+    rows = np.arange(keep, dtype=np.float32)[:, None]
     v_h = camera.horizon_row()
     plane = np.where(rows > v_h + 0.5, camera.lam() / np.maximum(rows - v_h, 1e-3), np.inf)
-    depth = np.where(np.isnan(depth), np.broadcast_to(plane, depth.shape), depth)
-    return cv2.cvtColor(bgr[:keep], cv2.COLOR_BGR2RGB), depth[:keep].astype(np.float32), camera
+    depth = np.where(measured[:, first:last], depth, np.broadcast_to(plane, depth.shape))
+    rgb = cv2.cvtColor(bgr[:keep, first:last], cv2.COLOR_BGR2RGB)
+    return np.ascontiguousarray(rgb), depth.astype(np.float32), camera
 
 
 # -- the command ----------------------------------------------------------------------------------

@@ -54,6 +54,9 @@ class Hyper(NamedTuple):
     min_contrast: float = 8.0  # least fitted A∞ − R of an inflection point, grey levels
     max_residual: float = 0.06  # most rms residual of a kept fit, as a share of its A∞ − R
     saturated: float = 250.0  # grey level from which a profile row is left out of the fits (clipped)
+    # most a kept fit may fall below white on the band's clipped rows below the horizon, as a share
+    # of its A∞ − R (`koschmieder.inflection`: a clear sky seen below the horizon is not fog)
+    censored_shortfall: float = 0.15
     fit_grid: int = 24  # inflection candidates on a geometric grid of v_c − v_h (the whole profile)
     profile_sigma: float = 1.5  # rows
     candidates: int = 8  # derivative maxima fitted
@@ -224,6 +227,7 @@ def estimate_visibility(
         max_residual=t(h.max_residual),
         tone_gamma=tone_gamma,
         saturated=h.saturated,
+        censored_shortfall=h.censored_shortfall,
         grid=h.fit_grid,
         used_rows=used_rows,
         min_road=min_road,

@@ -162,7 +162,7 @@ def fit_rows(profile: torch.Tensor, weight: torch.Tensor, rows: torch.Tensor, v_
     return FitRows(rate, below, weight, mean_weight, profile - mean, mean, v_h)
 
 
-def koschmieder_fit(rows: FitRows, v_c: torch.Tensor):
+def koschmieder_fit(rows: FitRows, v_c: torch.Tensor, with_curve: bool = False):
     """Least-squares fit of (K) along the rows, with the inflection at v_c.
 
     With d(v) = λ/(v − v_h) and k = 2(v_c − v_h)/λ, e^(−kd) = exp(−2(v_c − v_h)/(v − v_h)) for v > v_h
@@ -172,8 +172,9 @@ def koschmieder_fit(rows: FitRows, v_c: torch.Tensor):
 
     Args:
         rows: from `fit_rows`; v_c: (C,) candidate inflection rows.
+        with_curve: also return each fit's e (C, H), its curve being A∞ + (R − A∞)·e.
     Returns:
-        error (C,) mean squared residual, road R (C,), airlight A∞ (C,).
+        error (C,) mean squared residual, road R (C,), airlight A∞ (C,) [, e (C, H)].
     """
     span = (v_c - rows.v_h).clamp_min(EPS).reshape(-1, 1)  # (C, 1)
     e = torch.exp(span * rows.rate) * rows.below  # (C, H)
@@ -185,6 +186,8 @@ def koschmieder_fit(rows: FitRows, v_c: torch.Tensor):
     airlight = rows.mean - slope * mean_e
     residual = rows.centred - slope * de
     error = (residual * residual * rows.mean_weight).sum(dim=1)
+    if with_curve:
+        return error, (airlight + slope).reshape(-1), airlight.reshape(-1), e
     return error, (airlight + slope).reshape(-1), airlight.reshape(-1)
 
 
@@ -204,6 +207,7 @@ def inflection(
     grid: int = 0,
     used_rows: torch.Tensor | None = None,
     min_road: torch.Tensor | None = None,
+    censored_shortfall: float | None = None,
 ) -> Inflection:
     """Step 7: the inflection row v_i of the band's profile.
 
@@ -240,6 +244,12 @@ def inflection(
             spans the grid's step at the chosen row.
         used_rows: (H,) 0/1 rows the fits may use (None: every row of the band; `marking_rows`).
         min_road: () least fitted road luminance R of a kept fit (None: any).
+        censored_shortfall: with `saturated`, the most a kept fit may fall below the saturated level,
+            as a share of its A∞ − R, on the band's saturated rows below the horizon (None: no test).
+            Those rows are left out of the fits, but they still say the luminance there is at least
+            white: a clipped fog's fit reaches that near its lowest clipped row, while a clear sky
+            seen below the horizon (over a crest, where the road ends) is a plateau above a step,
+            which a fit of the rows below it meets only at the horizon.
     Returns:
         Inflection (its `curve` is the monotone profile the candidates come from).
     """
@@ -249,10 +259,17 @@ def inflection(
     weight = (rows >= band.top.to(dtype)).to(dtype)
     if used_rows is not None:
         weight = weight * used_rows
+    censored = None
     if saturated is not None:
-        weight = weight * (profile < saturated).to(dtype)
+        clipped = (profile >= saturated).to(dtype)
+        if censored_shortfall is not None:
+            censored = weight * clipped * (rows > v_h).to(dtype)  # (H,) the band's clipped rows below v_h
+        weight = weight * (1.0 - clipped)
+    white = saturated
     if tone_gamma is not None:
         profile = 255.0 * (profile.clamp(0.0, 255.0) / 255.0) ** tone_gamma
+        if saturated is not None:
+            white = 255.0 * (saturated / 255.0) ** tone_gamma
     mono = monotone_profile(profile, band.top, sigma)
     # −dI/dv by central differences (one-sided at the ends) and its two neighbours, from one
     # replicate-padded copy of the curve: pad[v] = I(v − 2).
@@ -280,9 +297,16 @@ def inflection(
         on_grid = v_h + 0.5 * ratio ** torch.arange(grid, dtype=dtype, device=profile.device)
         rows_c = torch.cat([rows_c, on_grid])
         found_c = torch.cat([found_c, (on_grid < height - 2) & (band.found > 0.5)])
-    error, road, airlight = koschmieder_fit(fit, rows_c)
+    if censored is None:
+        error, road, airlight = koschmieder_fit(fit, rows_c)
+    else:
+        error, road, airlight, e = koschmieder_fit(fit, rows_c, with_curve=True)
     contrast = airlight - road
     usable = found_c & (contrast >= min_contrast)
+    if censored is not None:  # the fit's lowest value on the clipped rows: A∞ − (A∞ − R)·max e there
+        lowest_fit = airlight - contrast * (e * censored).amax(dim=1)
+        short = (white - lowest_fit) * (censored.sum() > 0.5).to(dtype)
+        usable = usable & (short <= censored_shortfall * contrast)
     if min_road is not None:
         usable = usable & (road >= min_road)
     if max_residual is not None:  # error is a mean square: compare squares (contrast > 0 here)

@@ -25,11 +25,16 @@ def vanishing_point(
     row_min: torch.Tensor,
     row_max: torch.Tensor,
     min_pair_angle_deg: float = 5.0,
+    min_lean_deg: float = 10.0,
 ) -> VanishingPoint:
     """Vanishing point of the road lines, deterministic RANSAC over all pairs of the m lines.
 
-    For each pair (not parallel, both valid) its intersection's consensus set is the valid lines
-    passing within `radius` px of it; the pair with the largest set wins (the first on a tie), and
+    A pair proposes a vanishing point when its lines are valid, not parallel and lean opposite
+    ways, each by at least `min_lean_deg` from the vertical, as the road's two sides do: two lines
+    leaning the same way (the two edges of one marking, a marking and the kerb beside it) meet at a
+    shallow angle, where a pixel's error in either moves their intersection several rows, and a pole
+    or a building's edge leans neither way. Each proposal's consensus set is the valid lines passing
+    within `radius` px of it (any line); the pair with the largest set wins (the first on a tie), and
     the vanishing point is the centroid of the pairwise intersections of that set's lines. An
     intersection outside the rows [row_min, row_max] (where the horizon can be) is not a candidate.
 
@@ -52,15 +57,19 @@ def vanishing_point(
         return a.reshape(-1, 1) * b.reshape(1, -1)
 
     det = outer(cos, sin) - outer(sin, cos)  # sin(θj − θi)
+    lean = torch.sin(2.0 * lines.theta)  # > 0: θ in (0, π/2), < 0: θ in (π/2, π), 0: vertical
+    least = math.sin(math.radians(2.0 * min_lean_deg))
+    side = (lean >= least).to(det.dtype) - (lean <= -least).to(det.dtype)  # +1, −1, 0: neither way
     ok = (det.abs() >= math.sin(math.radians(min_pair_angle_deg))).to(det.dtype) * upper * outer(valid, valid)
     safe = det + (1.0 - ok)  # 1 where the pair is not used
     x = ((outer(rho, sin) - outer(sin, rho)) / safe * ok).reshape(-1)  # (m·m,)
     y = ((outer(cos, rho) - outer(rho, cos)) / safe * ok).reshape(-1)
     row = y + (height - 1) * 0.5
     ok = ok.reshape(-1) * ((row >= row_min) & (row <= row_max)).to(x.dtype)
+    proposes = ok * (outer(side, side) < 0).to(x.dtype).reshape(-1)
     # (m·m, m) distance of every line from every intersection.
     distance = x.reshape(-1, 1) * cos.reshape(1, -1) + y.reshape(-1, 1) * sin.reshape(1, -1) - rho
-    members = (distance.abs() <= radius).to(x.dtype) * valid.reshape(1, -1) * ok.reshape(-1, 1)
+    members = (distance.abs() <= radius).to(x.dtype) * valid.reshape(1, -1) * proposes.reshape(-1, 1)
     count = members.sum(dim=1)
     best = torch.argmax(count)
     chosen = members.index_select(0, best.reshape(1)).reshape(m)  # (m,) the consensus set

@@ -10,8 +10,17 @@ import cv2
 import numpy as np
 import pytest
 
-from fogsight.export.evaluation.suite import distance_bin, plot_errors, run_drive, suite_targets, summarise
+from fogsight.export.evaluation.suite import (
+    cityscapes_scene,
+    distance_bin,
+    plot_errors,
+    run_drive,
+    suite_targets,
+    summarise,
+)
 from fogsight.mobile_stub.scenes import SIZES, SceneDrive, draw_drive
+
+from ..conftest import SHARED
 
 
 def test_a_drive_depends_only_on_its_seed_and_index():
@@ -111,7 +120,7 @@ SLICE = [  # (index, true visibility m, relative error of the settled estimate)
 # 121–140 m. The hold now steps down to the median of the last 0.5 s once more than half of it ranks
 # below (README "Visibility on roads it was not tuned on").
 HELD = [  # (index, true visibility m, relative error, unsafe settled frames)
-    (4, 36.248, -0.332, 1),
+    (4, 36.248, -0.296, 0),
     (39, 164.649, -0.242, 0),
 ]
 # Two drives of the 300-drive suite that the fit's residual limit and the tracker's window decided
@@ -120,6 +129,13 @@ HELD = [  # (index, true visibility m, relative error, unsafe settled frames)
 # 520 m" on 11 of its 14 settled frames from sky-step fits 3.3 px below the horizon; fog drive 69
 # (250 m) read "no fog, at least 590 m" on all 14, its fits of 6–7 % residual rejected.
 CLEAR_SKY_FIT, MISSED_FOG = 272, (69, 249.504, -0.004)
+# A clear drive (960×540, a haze of 3.3 km) whose road crests 383 m ahead: the sky shows down to 11 px
+# below the horizon, and the far ground under it fitted Koschmieder's curve 5.5–7.7 px below the
+# horizon ("low fog", 430–590 m) on most frames. Until the vanishing point came from pairs of lines
+# leaning opposite ways, one wrong vanishing point 92 px low (frame 1) set the tracked horizon and hid
+# that; the censored test (the fit must reach white on the clipped rows below the horizon) rejects
+# those fits.
+CREST = 5
 # A clear drive on which the estimator used to find a consistent ~205 m "fog" (a road meeting the sky
 # in a step): its fits on luminance put the inflection point ~2.3 px below the horizon, under what the
 # camera resolves, which is "no fog" with the bound on every settled frame.
@@ -149,6 +165,12 @@ def test_the_onset_no_longer_holds_the_first_frames_figure(visibility_model):
         assert d["unsafe"] == unsafe and d["relative_error"] == pytest.approx(error, abs=0.01), index
 
 
+def test_a_clear_sky_over_a_crest_is_no_fog(visibility_model):
+    clear = run_drive(0, CREST, visibility_model)
+    assert clear["clear"] and clear["width"] == 960
+    assert clear["fog_class"] == 0 and clear["no_fog"] == clear["frames"] == 14
+
+
 def test_a_sky_step_is_no_fog_and_a_fog_of_weaker_fits_is_measured(visibility_model):
     clear = run_drive(0, CLEAR_SKY_FIT, visibility_model)
     assert clear["clear"] and clear["width"] == 1280
@@ -157,3 +179,27 @@ def test_a_sky_step_is_no_fog_and_a_fog_of_weaker_fits_is_measured(visibility_mo
     fog = run_drive(0, index, visibility_model)
     assert fog["true_m"] == pytest.approx(true_m, abs=1e-3) and fog["no_fog"] == 0 and fog["unsafe"] == 0
     assert fog["estimate"] == fog["frames"] == 14 and fog["relative_error"] == pytest.approx(error, abs=0.01)
+
+
+def test_the_cityscapes_street_is_cut_to_its_measured_depth():
+    folder = SHARED / "data" / "cityscapes"
+    if not folder.is_dir():
+        pytest.skip(f"the Cityscapes street needs {folder} (the development data), absent here")
+    rgb, depth, camera = cityscapes_scene(folder)
+    raw = cv2.imread(str(next(folder.glob("*_disparity.png"))), cv2.IMREAD_UNCHANGED)
+    assert rgb.shape == (*depth.shape, 3) == (camera.height, camera.width, 3)
+    assert camera.height == round(raw.shape[0] * 0.78)  # the hood's rows cut off
+    # The stereo's margins (no disparity on any row) are cut; the principal point moves with them.
+    first = int(np.flatnonzero((raw[: camera.height] > 1).any(axis=0))[0])
+    assert first > 0 and camera.width < raw.shape[1] and camera.cx == pytest.approx(1096.98 - first)
+    assert ((raw[: camera.height, first : first + camera.width] > 1).any(axis=0)).all()
+    # No pixel below the horizon without a disparity lies beyond the road plane (a disparity of 0
+    # is no match, not an infinite depth); above it such a pixel is the sky.
+    rows = np.arange(camera.height)[:, None]
+    below = np.broadcast_to(rows > camera.horizon_row() + 0.5, depth.shape)
+    unmeasured = raw[: camera.height, first : first + camera.width] <= 1
+    plane = camera.lam() / np.maximum(rows - camera.horizon_row(), 1e-3)
+    np.testing.assert_allclose(
+        depth[unmeasured & below], np.broadcast_to(plane, depth.shape)[unmeasured & below], rtol=1e-4
+    )
+    assert np.isinf(depth[unmeasured & ~below]).all() and np.isfinite(depth[below]).all()

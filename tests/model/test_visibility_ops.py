@@ -264,13 +264,39 @@ def test_vanishing_point_of_known_lines():
     point = V.vanishing_point(_lines([*lines, outlier]), height, width, t(2.0), t(0.0), t(199.0))
     assert float(point.score) == 4.0
     assert abs(float(point.u) - u) < 1e-2 and abs(float(point.v) - v) < 1e-2
-    # Two lines give their intersection; an intersection outside the allowed rows is no candidate.
-    two = V.vanishing_point(_lines(lines[:2]), height, width, t(2.0), t(0.0), t(199.0))
+    # Two lines leaning opposite ways give their intersection; an intersection outside the allowed
+    # rows is no candidate.
+    opposite = [lines[0], lines[2]]
+    two = V.vanishing_point(_lines(opposite), height, width, t(2.0), t(0.0), t(199.0))
     assert float(two.score) == 2.0 and abs(float(two.v) - v) < 1e-2
-    none = V.vanishing_point(_lines(lines[:2]), height, width, t(2.0), t(100.0), t(199.0))
+    none = V.vanishing_point(_lines(opposite), height, width, t(2.0), t(100.0), t(199.0))
     assert float(none.score) == 0.0 and math.isfinite(float(none.u)) and math.isfinite(float(none.v))
     invalid = V.vanishing_point(_lines(lines, [0, 0, 0, 0]), height, width, t(2.0), t(0.0), t(199.0))
     assert float(invalid.score) == 0.0 and math.isfinite(float(invalid.v))
+
+
+def test_only_lines_leaning_opposite_ways_propose_a_vanishing_point():
+    """Two lines leaning the same way (a marking's two edges, a kerb beside it) meet at a shallow
+    angle, and a near-vertical line (a pole) leans neither way: neither pair proposes a vanishing
+    point, though such lines still join the consensus set of one that a pair of the road's two sides
+    proposes (and their intersections then count in its centroid)."""
+    height, width = 200, 300
+    u, v = 120.0, 70.0
+
+    def through(angle, du=0.0, dv=0.0):
+        return angle, _line_through(u + du, v + dv, angle, height, width)
+
+    same_side = [through(0.6), through(0.9, dv=8.0)]  # θ < π/2 both: they meet 8 rows off
+    point = V.vanishing_point(_lines(same_side), height, width, t(2.0), t(0.0), t(199.0))
+    assert float(point.score) == 0.0
+    pole = [through(0.05), through(2.4)]  # within 10° of the vertical and a right-hand line
+    assert float(V.vanishing_point(_lines(pole), height, width, t(2.0), t(0.0), t(199.0)).score) == 0.0
+    # The same-side pair that meets 8 rows off proposes nothing; a pair of opposite lines does, and the
+    # same-side line through that point joins its set.
+    lines = [*same_side, through(2.4), through(0.05)]
+    point = V.vanishing_point(_lines(lines), height, width, t(2.0), t(0.0), t(199.0))
+    assert float(point.score) == 3.0
+    assert abs(float(point.u) - u) < 1e-2 and abs(float(point.v) - v) < 1e-2
 
 
 def grow_reference(conditions: np.ndarray) -> np.ndarray:
@@ -439,6 +465,33 @@ def test_a_fit_whose_error_has_no_minimum_is_no_inflection_point():
     assert float(loose.ambiguous) == 0.0
 
 
+def test_a_clear_sky_seen_below_the_horizon_is_not_fog():
+    """Over a crest the clear sky shows below the horizon: rows at white down to the crest, then the
+    far ground. Its rows below fit a Koschmieder curve whose A∞ is below white, but the rows at white
+    are left out of the fits only because they say nothing of the curve's shape, not of its level:
+    the luminance there is at least white, and that fit falls far below it. With the censored test
+    it is no inflection point. A clipped fog (A∞ above white) has its inflection point found with
+    the test as without it."""
+    height, v_h, lam = 480, 185.3, 1028.6
+    band = V.Band(torch.tensor(0), torch.tensor(5), torch.tensor(0), t(1.0))
+    args = (band, t(v_h), 8, 1.5, t(0.05), t(8.0))
+    kwargs = {"max_residual": t(0.06), "saturated": 250.0, "grid": 24}
+    ground = koschmieder_profile(height, v_h, 0.012, lam, air=240.0)  # inflection 6.2 rows below v_h
+    ground[: int(v_h) + 12] = 252.0  # the sky down to the crest, 11 rows below the horizon
+    ground = torch.from_numpy(ground)
+    loose = V.inflection(ground, *args, **kwargs)
+    assert float(loose.found) == 1.0  # without the test the far ground is taken for fog
+    assert abs(float(loose.row) - float(physics.inflection_row(0.012, v_h, lam))) < 0.5
+    assert float(V.inflection(ground, *args, **kwargs, censored_shortfall=0.3).found) == 0.0
+    for k in (0.03, 0.06):
+        fog = torch.from_numpy(koschmieder_profile(height, v_h, k, lam, air=300.0).clip(0.0, 255.0))
+        without = V.inflection(fog, *args, **kwargs)
+        with_test = V.inflection(fog, *args, **kwargs, censored_shortfall=0.3)
+        assert float(with_test.found) == float(without.found) == 1.0
+        assert float(with_test.row) == float(without.row)
+        assert abs(float(with_test.row) - float(physics.inflection_row(k, v_h, lam))) < 0.5
+
+
 def test_inflection_without_band_or_slope_is_not_found():
     flat = torch.full((100,), 90.0)
     band = V.Band(torch.tensor(0), torch.tensor(5), torch.tensor(0), t(1.0))
@@ -501,8 +554,10 @@ def _drive_results(k, frames):
 
 
 def test_foggy_drive_horizon_and_visibility():
-    for result, truth in _drive_results(0.03, (0, 35)):
-        assert float(result.vp_score) >= 3
+    # Frame 35 has lines on both sides of the road; on frame 0 only the right side's lines have the
+    # votes (they lean the same way and propose no vanishing point): the calibrated horizon.
+    for (result, truth), vp_lines in zip(_drive_results(0.03, (0, 35)), (0, 6), strict=True):
+        assert float(result.vp_score) == vp_lines
         assert abs(float(result.v_h) - truth["v_h"]) < 3.0
         assert bool(result.valid) and bool(result.fog)
         assert abs(float(result.d_vis) / truth["visibility_m"] - 1) < 0.15
