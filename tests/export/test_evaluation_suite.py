@@ -132,9 +132,10 @@ CLEAR_SKY_FIT, MISSED_FOG = 272, (69, 249.504, -0.004)
 # A clear drive (960×540, a haze of 3.3 km) whose road crests 383 m ahead: the sky shows down to 11 px
 # below the horizon, and the far ground under it fitted Koschmieder's curve 5.5–7.7 px below the
 # horizon ("low fog", 430–590 m) on most frames. Until the vanishing point came from pairs of lines
-# leaning opposite ways, one wrong vanishing point 92 px low (frame 1) set the tracked horizon and hid
-# that; the censored test (the fit must reach white on the clipped rows below the horizon) rejects
-# those fits.
+# leaning opposite ways, a wrong vanishing point 92 px low (frame 1) set the tracked horizon and hid
+# that. The censored test (the fit must reach white on the clipped rows below the horizon) rejects
+# the settled frames' fits; 7 of frames 2–15 keep theirs, whose rows lie above the tracked horizon
+# that frame 7's vanishing point (15 px low) sets until frame 25 (README).
 CREST = 5
 # A clear drive on which the estimator used to find a consistent ~205 m "fog" (a road meeting the sky
 # in a step): its fits on luminance put the inflection point ~2.3 px below the horizon, under what the
