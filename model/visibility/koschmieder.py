@@ -297,14 +297,11 @@ def inflection(
         on_grid = v_h + 0.5 * ratio ** torch.arange(grid, dtype=dtype, device=profile.device)
         rows_c = torch.cat([rows_c, on_grid])
         found_c = torch.cat([found_c, (on_grid < height - 2) & (band.found > 0.5)])
-    if censored is None:
-        error, road, airlight = koschmieder_fit(fit, rows_c)
-    else:
-        error, road, airlight, e = koschmieder_fit(fit, rows_c, with_curve=True)
+    error, road, airlight, *curve = koschmieder_fit(fit, rows_c, with_curve=censored is not None)
     contrast = airlight - road
     usable = found_c & (contrast >= min_contrast)
     if censored is not None:  # the fit's lowest value on the clipped rows: A∞ − (A∞ − R)·max e there
-        lowest_fit = airlight - contrast * (e * censored).amax(dim=1)
+        lowest_fit = airlight - contrast * (curve[0] * censored).amax(dim=1)
         short = (white - lowest_fit) * (censored.sum() > 0.5).to(dtype)
         usable = usable & (short <= censored_shortfall * contrast)
     if min_road is not None:
