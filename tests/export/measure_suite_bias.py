@@ -327,9 +327,13 @@ ABLATIONS = {
     },
     "tone stated and no vignetting": {"tone_gamma": 2.2, "contrast": 0.0, "vignette": 0.0},
     "A∞ = sky": {},  # set per drive
+    # The tone as stated, no vignetting, and the fog (or clear sky) exposed to at most
+    # CONFIGURED_EXPOSURE of white, as an app can set a camera (set per drive).
+    "configured camera": {},
     "no vehicles": {"vehicle_m": None, "oncoming": False},
 }
 ABLATION_FRAMES = (16, 20, 24, 28)
+CONFIGURED_EXPOSURE = 0.9
 
 
 def _ablated(spec, name: str):
@@ -340,6 +344,9 @@ def _ablated(spec, name: str):
         return dataclasses.replace(spec, **changes)
     if name == "A∞ = sky":
         return dataclasses.replace(spec, airlight=spec.sky)
+    if name == "configured camera":
+        exposure = min(spec.exposure, CONFIGURED_EXPOSURE)
+        return dataclasses.replace(spec, **ABLATIONS["tone stated and no vignetting"], exposure=exposure)
     return dataclasses.replace(spec, **ABLATIONS[name])
 
 
