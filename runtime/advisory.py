@@ -7,8 +7,10 @@ classes). The defaults are the paper's: ``R_t = 5 s``, ``g = 9.8 m/s²``, ``f = 
 point: ``d_vis = 3 lambda / (2 (v_i - v_h))``. In light fog ``v_i`` is only a pixel or two below the
 horizon, and an error of ``delta`` pixels in ``v_i - v_h`` (horizon and inflection are each found to
 about half a pixel) is a relative error of about ``delta / (v_i - v_h)`` in ``d_vis``. We therefore
-only report a visibility while the separation is at least ``MIN_SEPARATION_PX = 3`` pixels, i.e. up to
-``3 lambda / (2 * 3)`` (about 510 m for the default camera, where a half-pixel error is already 17 %).
+only report a visibility while the separation is at least ``MIN_SEPARATION_PX = 4`` pixels, i.e. up to
+``3 lambda / (2 * 4)`` (about 386 m for the default camera, where a half-pixel error is already 12 %).
+The suite's 300 m bin counts as resolved from 4 px too. A road meeting a clear, hazy sky at the
+horizon is a step that the lens blur and the encoding widen into a fit up to about 3.5 px deep.
 Beyond that the honest statement is "visibility at least that far": ``advise`` then returns
 ``visibility_at_least_m`` and no fog speed limit.
 """
@@ -37,7 +39,7 @@ __all__ = ["FRICTION", "REACTION_S", "Advisory", "FogCategory", "G", "advise", "
 
 WET_ASPHALT = FRICTION["wet"]
 DRY_ASPHALT = FRICTION["dry"]
-MIN_SEPARATION_PX = 3.0  # smallest v_i - v_h that is turned into a visibility distance
+MIN_SEPARATION_PX = 4.0  # smallest v_i - v_h that is turned into a visibility distance
 
 
 def resolvable_visibility_m(

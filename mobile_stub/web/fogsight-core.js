@@ -90,7 +90,7 @@ const lamAt = (camera, vH) => lam(camera.focal_px, camera.mount_height_m, pitchF
 
 // -- runtime/advisory.py --------------------------------------------------------------------------
 
-export const MIN_SEPARATION_PX = 3.0;
+export const MIN_SEPARATION_PX = 4.0;
 
 export const resolvableVisibilityM = (camera, vH, minSeparationPx = MIN_SEPARATION_PX) =>
   visibilityFromSeparation(minSeparationPx, lamAt(camera, vH));

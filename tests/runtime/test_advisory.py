@@ -110,12 +110,12 @@ def test_resolvable_visibility():
     cam = DEFAULT_CAMERA
     v_h = cam.horizon_row()
     limit = resolvable_visibility_m(cam, v_h)
-    assert MIN_SEPARATION_PX == 3.0
-    assert limit == pytest.approx(3 * cam.lam() / (2 * 3))
-    assert 500 < limit < 520  # ~514 m for the default camera
-    # it is the visibility the camera reports for an inflection 3 px below the horizon
-    assert cam.visibility_from_inflection(v_h + 3, v_h).visibility_m == pytest.approx(limit)
-    assert resolvable_visibility_m(cam, v_h, min_separation_px=1) == pytest.approx(3 * limit)
+    assert MIN_SEPARATION_PX == 4.0
+    assert limit == pytest.approx(3 * cam.lam() / (2 * 4))
+    assert 380 < limit < 390  # ~386 m for the default camera
+    # it is the visibility the camera reports for an inflection 4 px below the horizon
+    assert cam.visibility_from_inflection(v_h + 4, v_h).visibility_m == pytest.approx(limit)
+    assert resolvable_visibility_m(cam, v_h, min_separation_px=1) == pytest.approx(4 * limit)
     with pytest.raises(ValueError):
         resolvable_visibility_m(cam, v_h, min_separation_px=0)
     with pytest.raises(ValueError):
@@ -129,7 +129,7 @@ def test_advise_beyond_the_resolvable_distance_gives_a_lower_bound_and_no_limit(
         assert a.visibility_m is None and a.visibility_at_least_m == limit
         assert a.speed_ms is None and a.speed_kmh is None and not a.limited
         assert a.braking_distance_m is None and a.braking_time_s is None
-        # Detected fog beyond ~514 m, or none detected (None, inf): "no fog" with the bound.
+        # Detected fog beyond ~386 m, or none detected (None, inf): "no fog" with the bound.
         assert a.category == "none"
     a = advise(120.0, resolvable_m=limit)
     assert a.visibility_m == 120.0 and a.visibility_at_least_m is None and a.limited

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from fogsight.mobile_stub.synth import SynthDrive
-from fogsight.runtime.advisory import FogCategory, advise
+from fogsight.runtime.advisory import FogCategory, advise, resolvable_visibility_m
 from fogsight.runtime.camera import Camera
 from fogsight.runtime.dehaze import Dehazer
 from fogsight.runtime.errors import FogsightError
@@ -74,7 +74,8 @@ def test_clear_weather_has_no_fog_and_no_speed_limit(visibility_model):
         record = app.process(i, i / 25, frame).record
     assert record.status in ("ok", "no_estimate")
     assert record.speed_ms is None and record.speed_kmh is None and record.braking_distance_m is None
-    assert record.visibility_m is None and record.visibility_at_least_m > 100
+    assert record.visibility_m is None
+    assert record.visibility_at_least_m == pytest.approx(resolvable_visibility_m(SMALL, record.horizon_row))
 
 
 def test_bad_frames_get_a_record_with_the_reason_and_the_held_advisory(visibility_model, dense):
@@ -319,7 +320,8 @@ def test_a_clear_drive_says_no_fog_with_how_far_the_camera_resolves(visibility_m
     records = [app.process(i, i / 25, frame).record for i, frame in enumerate(synth_frames(20, k=0.0))]
     for record in records[15:]:  # after 3 frames' evidence and 0.5 s of confirmation
         assert record.category == "none" and record.speed_ms is None
-        assert record.visibility_m is None and record.visibility_at_least_m > 100
+        resolvable = resolvable_visibility_m(SMALL, record.horizon_row)
+        assert record.visibility_m is None and record.visibility_at_least_m == pytest.approx(resolvable)
 
 
 @pytest.mark.parametrize(
