@@ -61,7 +61,7 @@ def vanishing_point(
     least = math.sin(math.radians(2.0 * min_lean_deg))
     side = (lean >= least).to(det.dtype) - (lean <= -least).to(det.dtype)  # +1, −1, 0: neither way
     ok = (det.abs() >= math.sin(math.radians(min_pair_angle_deg))).to(det.dtype) * upper * outer(valid, valid)
-    safe = det + (1.0 - ok)  # 1 where the pair is not used
+    safe = det * ok + (1.0 - ok)  # 1 where the pair is not used (det + 1 is 0 at det = −1)
     x = ((outer(rho, sin) - outer(sin, rho)) / safe * ok).reshape(-1)  # (m·m,)
     y = ((outer(cos, rho) - outer(rho, cos)) / safe * ok).reshape(-1)
     row = y + (height - 1) * 0.5

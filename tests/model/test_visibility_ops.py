@@ -299,6 +299,25 @@ def test_only_lines_leaning_opposite_ways_propose_a_vanishing_point():
     assert abs(float(point.u) - u) < 1e-2 and abs(float(point.v) - v) < 1e-2
 
 
+def test_a_perpendicular_pair_of_unused_lines_leaves_the_vanishing_point_finite():
+    """Two lines at right angles whose pair is not used (one is invalid) have det = sin(θj − θi) = −1,
+    exactly so in float32 for these refined angles (suite drive 17, frame 16): the pair's guarded
+    divisor must not become 0, or its 0/0 turns the consensus set's centroid, and so the horizon,
+    into NaN."""
+    theta = [0.7232, 0.6785, 2.5751, 2.6388, 2.7149, 2.4560, 1.1457, 1.1441]
+    rho = [-27.3346, -25.7891, -22.2512, -21.1365, -35.7771, -13.4613, -37.9248, -38.2988]
+    valid = [1.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0]
+    lines = _lines(list(zip(theta, rho, strict=True)), valid)
+    assert float(torch.sin(lines.theta[7] - lines.theta[4])) == -1.0
+    point = V.vanishing_point(lines, 383, 512, t(4.0), t(0.0), t(382.0))
+    # The same point as with the unused lines' angles moved off the right angle.
+    moved = _lines(list(zip(theta[:4] + [2.0, 2.0, 2.0, 2.0], rho, strict=True)), valid)
+    reference = V.vanishing_point(moved, 383, 512, t(4.0), t(0.0), t(382.0))
+    assert float(point.score) == float(reference.score) == 4.0
+    assert math.isfinite(float(point.u)) and math.isfinite(float(point.v))
+    assert float(point.u) == float(reference.u) and float(point.v) == float(reference.v)
+
+
 def grow_reference(conditions: np.ndarray) -> np.ndarray:
     """Row by row from the bottom: R[v] = C[v] & (R[v+1][u-1] | R[v+1][u] | R[v+1][u+1]), R[H] = 1."""
     height, width = conditions.shape
