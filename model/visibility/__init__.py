@@ -31,7 +31,8 @@ The steps, by module:
    enters the sky, the band of the region with short vertical gaps bridged (`region.bridge_markings`:
    transverse road markings), whose marking rows stay out of the fits (`koschmieder.marking_rows`);
 7. `koschmieder.band_profile`, `koschmieder.monotone_profile`, `koschmieder.inflection`: the band's
-   per-row median, smoothed monotone (an output, `profile`, for the display), the maxima of its
+   per-row median (the lens's vignetting undone, measured from the sky: `vignetting.sky_vignetting`,
+   `vignetting.vignetting_gain`), smoothed monotone (an output, `profile`, for the display), the maxima of its
    derivative, a Koschmieder fit (to the medians) per maximum, the best fit's row v_i;
 8. `koschmieder.visibility_from_rows`: fog flag, k and d_vis with θ taken from the horizon row.
 `graph` assembles them (`estimate_visibility`, `Hyper`, `VisibilityResult`); `guards` holds the
@@ -93,6 +94,11 @@ from .vanishing import (
     VanishingPoint,
     vanishing_point,
 )
+from .vignetting import (
+    radius2,
+    sky_vignetting,
+    vignetting_gain,
+)
 
 __all__ = [
     "BIG",
@@ -127,11 +133,14 @@ __all__ = [
     "marking_rows",
     "monotone_profile",
     "non_maximum_suppression",
+    "radius2",
     "refine_lines",
     "running_max_down",
     "silent_normals",
+    "sky_vignetting",
     "smooth_rows",
     "vanishing_point",
+    "vignetting_gain",
     "visibility_from_rows",
     "widest_band",
 ]

@@ -15,6 +15,7 @@ from .koschmieder import band_profile, inflection, marking_rows, visibility_from
 from .region import Band, blocking_edges, bridge_markings, growth_conditions, widest_band
 from .roi import region_of_interest, split_edges
 from .vanishing import vanishing_point
+from .vignetting import sky_vignetting, vignetting_gain
 
 
 class Hyper(NamedTuple):
@@ -57,6 +58,9 @@ class Hyper(NamedTuple):
     # most a kept fit may fall below white on the band's clipped rows below the horizon, as a share
     # of its A∞ − R (`koschmieder.inflection`: a clear sky seen below the horizon is not fog)
     censored_shortfall: float = 0.15
+    # most vignetting c (1 − c·ρ², ρ over the half-diagonal) measured from the sky and undone on the
+    # band's profile (`vignetting.sky_vignetting`); 0: none
+    vignetting_most: float = 0.6
     fit_grid: int = 24  # inflection candidates on a geometric grid of v_c − v_h (the whole profile)
     profile_sigma: float = 1.5  # rows
     candidates: int = 8  # derivative maxima fitted
@@ -200,6 +204,10 @@ def estimate_visibility(
         strict = into_sky(band)
         band = Band(*(torch.where(strict > 0.5, a, b) for a, b in zip(band, over, strict=True)))
     profile = band_profile(parts.seed_grey, band, h.band_width)
+    if h.vignetting_most > 0:
+        shading = sky_vignetting(frame, v_h, cx, cy, tone_gamma, h.vignetting_most, h.saturated)
+        centre = first + 0.5 * (band.left + band.right).to(torch.float32)
+        profile = profile * vignetting_gain(shading, centre, top_row, rows, cx, cy, height, width, tone_gamma)
     used_rows = min_road = None
     if strict is not None:
         # A bridged band's marking rows: out of the fits, and the profile there the darkest row above.

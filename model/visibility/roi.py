@@ -7,7 +7,8 @@ is searched within that range, and fog needs the band to rise only `above_horizo
 band column starts on the seed window's columns of the last row (`region.growth_conditions`) and rises
 without lateral moves, so the band lies inside the seed window. The graph crops to both and computes
 nothing else; the crop row and first column are data-dependent (they come from the camera inputs): a
-Slice with a computed start in ONNX, the frame's sizes stay dynamic.
+Slice with a computed start in ONNX, the frame's sizes stay dynamic. (The sky's vignetting,
+`vignetting.sky_vignetting`, samples a few rows above the crop from the frame itself.)
 """
 
 from __future__ import annotations

@@ -111,8 +111,10 @@ def test_the_error_plot_is_written(tmp_path):
 # A fixed slice of suite 0 (512×383 drives, 24 frames, scored after 16): the errors the estimator
 # makes today. Deterministic; a change to the estimator moves them, and this test says by how much.
 SLICE = [  # (index, true visibility m, relative error of the settled estimate)
-    (16, 32.727, -0.0282),  # a vehicle ahead at 70 m (−16.7 % before the fit on luminance)
-    (93, 23.392, -0.0907),  # (−14.1 % before the fit on luminance, −7.0 % before the hold's median step)
+    (16, 32.727, 0.0309),  # a vehicle ahead at 70 m (−16.7 % before the fit on luminance, −2.8 % before
+    # the vignetting measured from the sky was undone)
+    (93, 23.392, -0.0476),  # (−14.1 % before the fit on luminance, −7.0 % before the hold's median step,
+    # −9.1 % before the vignetting was undone)
 ]
 # Two 640×480 drives of 30 frames, scored after 16, whose advisory the onset's confirmation used to
 # hold from the drive's first frames: drive 4 at a 46 m estimate (+27 %) on 13 of its 14 settled frames
@@ -121,14 +123,14 @@ SLICE = [  # (index, true visibility m, relative error of the settled estimate)
 # below (README "Visibility on roads it was not tuned on").
 HELD = [  # (index, true visibility m, relative error, unsafe settled frames)
     (4, 36.248, -0.296, 0),
-    (39, 164.649, -0.242, 0),
+    (39, 164.649, -0.216, 0),  # −24.2 % before the vignetting was undone
 ]
 # Two drives of the 300-drive suite that the fit's residual limit and the tracker's window decided
 # wrongly before the window's vote and the fits without an error minimum (README "Visibility on roads
 # it was not tuned on"): clear drive 272 (1280×720, a clipped sky, a strong S-curve) read "low fog,
 # 520 m" on 11 of its 14 settled frames from sky-step fits 3.3 px below the horizon; fog drive 69
 # (250 m) read "no fog, at least 590 m" on all 14, its fits of 6–7 % residual rejected.
-CLEAR_SKY_FIT, MISSED_FOG = 272, (69, 249.504, -0.004)
+CLEAR_SKY_FIT, MISSED_FOG = 272, (69, 249.504, 0.030)  # −0.4 % before the vignetting was undone
 # A clear drive (960×540, a haze of 3.3 km) whose road crests 383 m ahead: the sky shows down to 11 px
 # below the horizon, and the far ground under it fitted Koschmieder's curve 5.5–7.7 px below the
 # horizon ("low fog", 430–590 m) on most frames. Until the vanishing point came from pairs of lines

@@ -311,11 +311,41 @@ def test_a_perpendicular_pair_of_unused_lines_leaves_the_vanishing_point_finite(
     assert float(torch.sin(lines.theta[7] - lines.theta[4])) == -1.0
     point = V.vanishing_point(lines, 383, 512, t(4.0), t(0.0), t(382.0))
     # The same point as with the unused lines' angles moved off the right angle.
-    moved = _lines(list(zip(theta[:4] + [2.0, 2.0, 2.0, 2.0], rho, strict=True)), valid)
+    moved = _lines(list(zip([*theta[:4], 2.0, 2.0, 2.0, 2.0], rho, strict=True)), valid)
     reference = V.vanishing_point(moved, 383, 512, t(4.0), t(0.0), t(382.0))
     assert float(point.score) == float(reference.score) == 4.0
     assert math.isfinite(float(point.u)) and math.isfinite(float(point.v))
     assert float(point.u) == float(reference.u) and float(point.v) == float(reference.v)
+
+
+def _vignetted_sky(c: float, sky: float = 0.8, gamma: float = 2.2, height: int = 120, width: int = 160):
+    """A frame of one sky luminance above row 60 and a darker ground below, darkened by 1 − c·ρ²
+    and encoded with γ: (frame, v_h, cx, cy)."""
+    v, u = np.mgrid[0:height, 0:width].astype(np.float64)
+    cx, cy = 0.5 * (width - 1) + 3.0, 0.5 * (height - 1) - 2.0
+    rho2 = ((u - cx) ** 2 + (v - cy) ** 2) / (0.25 * (height**2 + width**2))
+    luminance = np.where(v < 60, sky, 0.15) * (1.0 - c * np.clip(rho2, 0, 1.5))
+    frame = np.clip(np.round(255.0 * luminance ** (1.0 / gamma)), 0, 255).astype(np.uint8)
+    return np.repeat(frame[..., None], 3, axis=2), 60.0, cx, cy
+
+
+@pytest.mark.parametrize("c", [0.0, 0.12, 0.3])
+def test_the_vignetting_is_measured_from_the_sky(c):
+    frame, v_h, cx, cy = _vignetted_sky(c)
+    got = V.sky_vignetting(torch.from_numpy(frame), t(v_h), t(cx), t(cy), t(2.2), 0.6, 250.0)
+    assert abs(float(got) - c) <= 0.011  # the grid's step is 0.01
+    # A sky that clips says nothing of the fall-off: no correction.
+    clipped, *_ = _vignetted_sky(c, sky=1.3)
+    assert float(V.sky_vignetting(torch.from_numpy(clipped), t(v_h), t(cx), t(cy), t(2.2), 0.6, 250.0)) == 0.0
+
+
+def test_the_vignetting_gain_undoes_the_shading_of_a_column():
+    frame, _, cx, cy = _vignetted_sky(0.3)
+    plain, *_ = _vignetted_sky(0.0)
+    column = 40
+    gain = V.vignetting_gain(t(0.3), t(float(column)), 0, 120, t(cx), t(cy), 120, 160, t(2.2))
+    undone = frame[:, column, 0].astype(np.float32) * gain.numpy()
+    np.testing.assert_allclose(undone, plain[:, column, 0], atol=1.0)  # the 8-bit rounding
 
 
 def grow_reference(conditions: np.ndarray) -> np.ndarray:
