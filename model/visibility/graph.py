@@ -103,8 +103,9 @@ class VisibilityResult(NamedTuple):
     ambiguous: torch.Tensor
     k: torch.Tensor  # () extinction coefficient, 1/m (0 without fog)
     d_vis: torch.Tensor  # () meteorological visibility 3/k, m (+∞ without fog)
-    # (H,) the band's per-row median grey level, smoothed and made monotone (`monotone_profile`):
-    # the curve whose steepest rows are the inflection candidates; −1.0 on the rows above the band's
+    # (H,) the band's per-row median grey level, the lens's vignetting undone (`vignetting`), made
+    # linear by the camera's γ and smoothed monotone (`monotone_profile`): the curve whose steepest
+    # rows are the inflection candidates; −1.0 on the rows above the band's
     # top and on every row when there is no band (always finite, no NaN).
     profile: torch.Tensor
 
