@@ -35,6 +35,7 @@ def sky_vignetting(
     per_bin: int = 8,
     grid: int = 61,
     margin: float = 10.0,
+    tolerance: float = 0.02,
 ) -> torch.Tensor:
     """() c of the radial vignetting 1 − c·ρ² (`radius2`), from the sky's rows; 0 where they cannot tell.
 
@@ -43,8 +44,10 @@ def sky_vignetting(
     its samples (a tree or a pole in a bin is darker than the sky). Rows with a bin at or above
     ``saturated`` (a clipped sky says nothing of the fall-off) are left out. Of ``grid`` values of c
     from 0 to ``most``, the one whose corrected luminances lie closest to each row's median
-    (deviations capped at 5 %: a bin that is no sky counts the same for every c) is kept; fewer than
-    3 usable rows give 0.
+    (deviations capped at 5 %: a bin that is no sky counts the same for every c) is kept, if its mean
+    deviation is at most ``tolerance``; fewer than 3 usable rows, or a sky that no fall-off makes one
+    level (buildings and trees along the rows, a cloudy or patchy fog: FRIDA's L080 and M080 leave
+    3–5 % at their best c, the randomised suite's fog skies 0.3–2 %), give 0.
 
     Args:
         frame: (H, W, 3) uint8 RGB; v_h: () horizon row; cx, cy: () principal point, px.
@@ -72,9 +75,12 @@ def sky_vignetting(
     middle = bins - (bins - 1) // 2  # the lower median: the least of the middle+ largest
     median = torch.topk(corrected, middle, dim=-1, sorted=False).values.amin(dim=-1, keepdim=True)
     deviation = (corrected / median.clamp_min(EPS) - 1.0).abs().clamp_max(0.05)
-    score = (deviation.mean(dim=-1) * usable).sum(dim=-1)  # (G,)
-    best = c.reshape(-1).index_select(0, torch.argmin(score).reshape(1)).reshape(())
-    return best * (usable.sum() >= 3.0).to(torch.float32)
+    count = usable.sum()
+    score = (deviation.mean(dim=-1) * usable).sum(dim=-1) / count.clamp_min(1.0)  # (G,) mean deviation
+    pick = torch.argmin(score).reshape(1)
+    best = c.reshape(-1).index_select(0, pick).reshape(())
+    agrees = (score.index_select(0, pick).reshape(()) <= tolerance) & (count >= 3.0)
+    return best * agrees.to(torch.float32)
 
 
 def vignetting_gain(

@@ -130,7 +130,7 @@ HELD = [  # (index, true visibility m, relative error, unsafe settled frames)
 # it was not tuned on"): clear drive 272 (1280×720, a clipped sky, a strong S-curve) read "low fog,
 # 520 m" on 11 of its 14 settled frames from sky-step fits 3.3 px below the horizon; fog drive 69
 # (250 m) read "no fog, at least 590 m" on all 14, its fits of 6–7 % residual rejected.
-CLEAR_SKY_FIT, MISSED_FOG = 272, (69, 249.504, 0.030)  # −0.4 % before the vignetting was undone
+CLEAR_SKY_FIT, MISSED_FOG = 272, (69, 249.504, -0.004)
 # A clear drive (960×540, a haze of 3.3 km) whose road crests 383 m ahead: the sky shows down to 11 px
 # below the horizon, and the far ground under it fitted Koschmieder's curve 5.5–7.7 px below the
 # horizon ("low fog", 430–590 m) on most frames. Until the vanishing point came from pairs of lines

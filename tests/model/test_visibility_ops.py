@@ -339,6 +339,22 @@ def test_the_vignetting_is_measured_from_the_sky(c):
     assert float(V.sky_vignetting(torch.from_numpy(clipped), t(v_h), t(cx), t(cy), t(2.2), 0.6, 250.0)) == 0.0
 
 
+def test_a_patchy_sky_is_no_vignetting():
+    """A cloudy sky (levels varying by about 5 % along its rows, no vignetting) that no fall-off
+    1 − c·ρ² makes one level: the best c leaves more than the tolerance, so nothing is corrected,
+    where the fall-off alone would have read 0.19 into the clouds."""
+    frame, v_h, cx, cy = _vignetted_sky(0.0)
+    noise = cv2.GaussianBlur(
+        np.random.default_rng(1).standard_normal((120, 160)).astype(np.float32), (0, 0), 4
+    )
+    patchy = frame.astype(np.float32)
+    patchy[:60] *= 1.0 + 0.05 * (noise / noise.std())[:60, :, None]
+    patchy = torch.from_numpy(np.clip(np.round(patchy), 0, 255).astype(np.uint8))
+    assert float(V.sky_vignetting(patchy, t(v_h), t(cx), t(cy), t(2.2), 0.6, 250.0)) == 0.0
+    lenient = V.sky_vignetting(patchy, t(v_h), t(cx), t(cy), t(2.2), 0.6, 250.0, tolerance=1.0)
+    assert float(lenient) == pytest.approx(0.19, abs=0.011)
+
+
 def test_the_vignetting_gain_undoes_the_shading_of_a_column():
     frame, _, cx, cy = _vignetted_sky(0.3)
     plain, *_ = _vignetted_sky(0.0)
