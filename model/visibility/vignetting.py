@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import torch
 
-from .edges import _LUMA_PERMILLE
+from .edges import frame_grey
 from .guards import EPS
 
 
@@ -47,7 +47,7 @@ def sky_vignetting(
     (deviations capped at 5 %: a bin that is no sky counts the same for every c) is kept, if its mean
     deviation is at most ``tolerance``; fewer than 3 usable rows, or a sky that no fall-off makes one
     level (buildings and trees along the rows, a cloudy or patchy fog: FRIDA's L080 and M080 leave
-    3–5 % at their best c, the randomised suite's fog skies 0.3–2 %), give 0.
+    3–5 % at their best c, the randomised suite's fog skies a median 0.9 %), give 0.
 
     Args:
         frame: (H, W, 3) uint8 RGB; v_h: () horizon row; cx, cy: () principal point, px.
@@ -61,8 +61,7 @@ def sky_vignetting(
     samples = bins * per_bin
     column = ((torch.arange(samples, device=device, dtype=torch.float32) + 0.5) * (width / samples)).floor()
     picked = frame.index_select(0, row.to(torch.int64)).index_select(1, column.to(torch.int64))
-    weights = torch.tensor(_LUMA_PERMILLE, dtype=torch.float32, device=device) / 1000.0
-    grey = (picked.to(torch.float32) * weights).sum(dim=-1).reshape(rows, bins, per_bin)
+    grey = frame_grey(picked).reshape(rows, bins, per_bin)
     level = torch.topk(grey, 3, dim=-1).values.amin(dim=-1)  # (rows, bins)
     usable = (level < saturated).to(torch.float32).amin(dim=1) * (span >= float(rows)).to(torch.float32)
     linear = level / 255.0
