@@ -77,6 +77,7 @@ from .koschmieder import (
     inflection,
     koschmieder_fit,
     lambda_from_horizon,
+    linear_levels,
     marking_rows,
     monotone_profile,
     running_max_down,
@@ -95,7 +96,6 @@ from .vanishing import (
     vanishing_point,
 )
 from .vignetting import (
-    radius2,
     sky_vignetting,
     vignetting_gain,
 )
@@ -130,10 +130,10 @@ __all__ = [
     "inflection",
     "koschmieder_fit",
     "lambda_from_horizon",
+    "linear_levels",
     "marking_rows",
     "monotone_profile",
     "non_maximum_suppression",
-    "radius2",
     "refine_lines",
     "running_max_down",
     "silent_normals",

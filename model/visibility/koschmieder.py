@@ -54,6 +54,14 @@ def band_profile(grey: torch.Tensor, band: Band, max_width: int) -> torch.Tensor
     return torch.topk(values, k, dim=1, sorted=False).values.amin(dim=1)
 
 
+def linear_levels(levels: torch.Tensor, tone_gamma: torch.Tensor | None) -> torch.Tensor:
+    """Encoded grey levels made linear in luminance, 255·(I/255)^γ (γ: the camera's encoding gamma;
+    None: the levels are linear already). Koschmieder's law holds for luminance."""
+    if tone_gamma is None:
+        return levels
+    return 255.0 * (levels.clamp(0.0, 255.0) / 255.0) ** tone_gamma
+
+
 def marking_rows(
     profile: torch.Tensor, v_h: torch.Tensor, contrast: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -265,11 +273,8 @@ def inflection(
         if censored_shortfall is not None:
             censored = weight * clipped * (rows > v_h).to(dtype)  # (H,) the band's clipped rows below v_h
         weight = weight * (1.0 - clipped)
-    white = saturated
-    if tone_gamma is not None:
-        profile = 255.0 * (profile.clamp(0.0, 255.0) / 255.0) ** tone_gamma
-        if saturated is not None:
-            white = 255.0 * (saturated / 255.0) ** tone_gamma
+    profile = linear_levels(profile, tone_gamma)
+    white = None if saturated is None else linear_levels(torch.tensor(saturated, dtype=dtype), tone_gamma)
     mono = monotone_profile(profile, band.top, sigma)
     # −dI/dv by central differences (one-sided at the ends) and its two neighbours, from one
     # replicate-padded copy of the curve: pad[v] = I(v − 2).

@@ -14,6 +14,7 @@ import torch
 
 from .edges import frame_grey
 from .guards import EPS
+from .koschmieder import linear_levels
 
 
 def radius2(u: torch.Tensor, v: torch.Tensor, cx, cy, height: int, width: int) -> torch.Tensor:
@@ -64,9 +65,7 @@ def sky_vignetting(
     grey = frame_grey(picked).reshape(rows, bins, per_bin)
     level = torch.topk(grey, 3, dim=-1).values.amin(dim=-1)  # (rows, bins)
     usable = (level < saturated).to(torch.float32).amin(dim=1) * (span >= float(rows)).to(torch.float32)
-    linear = level / 255.0
-    if tone_gamma is not None:
-        linear = linear.clamp_min(0.0) ** tone_gamma
+    linear = linear_levels(level, tone_gamma)
     centre = column.reshape(bins, per_bin).mean(dim=1)  # (bins,)
     rho2 = radius2(centre.reshape(1, -1), row.reshape(-1, 1), cx, cy, height, width).clamp(0.0, 1.5)
     c = torch.linspace(0.0, most, grid, device=device).reshape(-1, 1, 1)  # (G, 1, 1)
