@@ -39,6 +39,7 @@ class Visibility(nn.Module):
             "lines",
             "seed_rows",
             "band_width",
+            "band_windows",
             "candidates",
         )
         for name in sizes:
@@ -46,6 +47,8 @@ class Visibility(nn.Module):
                 raise ValueError(f"{name} must be a whole number ≥ 1, got {getattr(h, name)!r}")
         if h.peak_window < 1 or h.peak_window % 2 == 0:
             raise ValueError(f"peak_window must be a positive odd number of bins, got {h.peak_window}")
+        if h.band_windows % 2 == 0:
+            raise ValueError(f"band_windows must be odd (the central window decides), got {h.band_windows}")
         if h.lines < 2:
             raise ValueError(f"lines must be ≥ 2 (a vanishing point needs a pair), got {h.lines}")
         if h.deriche_alpha <= 0 or not 0 < h.canny_low <= h.canny_high:

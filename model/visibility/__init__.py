@@ -33,7 +33,9 @@ The steps, by module:
 7. `koschmieder.band_profile`, `koschmieder.monotone_profile`, `koschmieder.inflection`: the band's
    per-row median (the lens's vignetting undone, measured from the sky: `vignetting.sky_vignetting`,
    `vignetting.vignetting_gain`), smoothed monotone (an output, `profile`, for the display), the maxima of its
-   derivative, a Koschmieder fit (to the medians) per maximum, the best fit's row v_i;
+   derivative, a Koschmieder fit (to the medians) per maximum, the best fit's row v_i; of a wide band
+   the columns around the centres of its thirds each (`Hyper.band_windows`), the fit of least
+   residual giving v_i (a vehicle over part of the band);
 8. `koschmieder.visibility_from_rows`: fog flag, k and d_vis with θ taken from the horizon row.
 `graph` assembles them (`estimate_visibility`, `Hyper`, `VisibilityResult`); `guards` holds the
 guards every stage shares. The names are re-exported here: `from fogsight.model.visibility import X`.

@@ -9,9 +9,9 @@ from typing import NamedTuple
 import torch
 
 from .edges import canny_deriche, deriche_radius
-from .guards import BIG
+from .guards import BIG, EPS
 from .hough import edge_pixels, hough_accumulator, hough_lines, refine_lines, silent_normals
-from .koschmieder import band_profile, inflection, marking_rows, visibility_from_rows
+from .koschmieder import Inflection, band_profile, inflection, marking_rows, visibility_from_rows
 from .region import Band, blocking_edges, bridge_markings, growth_conditions, widest_band
 from .roi import region_of_interest, split_edges
 from .vanishing import vanishing_point
@@ -51,6 +51,9 @@ class Hyper(NamedTuple):
     # and it is a marking's, out of the fits (`koschmieder.marking_rows`)
     marking_contrast: float = 10.0
     band_width: int = 32  # most central band columns of the per-row median
+    # windows of band_width columns across a wider band whose fits compete for the inflection row
+    # (the central one decides whether there is one); 1: the central window alone
+    band_windows: int = 3
     above_horizon: float = 5.0  # rows the band must rise above the horizon (the region enters the sky)
     min_contrast: float = 8.0  # least fitted A∞ − R of an inflection point, grey levels
     max_residual: float = 0.06  # most rms residual of a kept fit, as a share of its A∞ − R
@@ -83,8 +86,9 @@ class VisibilityResult(NamedTuple):
     """The per-frame estimate; the exported graph's outputs, by these names and in this order.
 
     All scalars are () float32 unless noted; `profile` is (H,) float32, last: the band's smoothed
-    monotone per-row median grey level (the curve searched for the inflection point, for display),
-    −1.0 on the rows above the band's top and on every row when there is no band.
+    monotone per-row median grey level (the curve searched for the inflection point, for display;
+    of the band's window whose fit gave v_i), −1.0 on the rows above the band's top and on every row
+    when there is no band.
     """
 
     v_h: torch.Tensor  # () horizon row used: the vanishing point's, else the calibrated one, px
@@ -103,7 +107,8 @@ class VisibilityResult(NamedTuple):
     ambiguous: torch.Tensor
     k: torch.Tensor  # () extinction coefficient, 1/m (0 without fog)
     d_vis: torch.Tensor  # () meteorological visibility 3/k, m (+∞ without fog)
-    # (H,) the band's per-row median grey level, the lens's vignetting undone (`vignetting`), made
+    # (H,) the per-row median grey level of the band's window whose fit gave v_i (the central one
+    # when none was found), the lens's vignetting undone (`vignetting`), made
     # linear by the camera's γ and smoothed monotone (`monotone_profile`): the curve whose steepest
     # rows are the inflection candidates; −1.0 on the rows above the band's
     # top and on every row when there is no band (always finite, no NaN).
@@ -204,30 +209,49 @@ def estimate_visibility(
         over = widest_band(bridge_markings(conditions, h.bridge_gap), h.band_slack)
         strict = into_sky(band)
         band = Band(*(torch.where(strict > 0.5, a, b) for a, b in zip(band, over, strict=True)))
-    profile = band_profile(parts.seed_grey, band, h.band_width)
-    if h.vignetting_most > 0:
-        shading = sky_vignetting(frame, v_h, cx, cy, tone_gamma, h.vignetting_most, h.saturated)
-        centre = first + 0.5 * (band.left + band.right).to(torch.float32)
-        profile = profile * vignetting_gain(shading, centre, top_row, rows, cx, cy, height, width, tone_gamma)
-    used_rows = min_road = None
+    min_road = bridged = None
     if strict is not None:
-        # A bridged band's marking rows: out of the fits, and the profile there the darkest row above.
-        marking, unmarked = marking_rows(profile, v_h_crop, t(h.marking_contrast))
         bridged = 1.0 - strict
-        used_rows = 1.0 - marking * bridged
-        profile = profile + bridged * (unmarked - profile)
         # A bridged band may have climbed an object's face (a wall, a vehicle) instead of a marking:
         # its fit must be physical, R ≥ 0. A strict band keeps any R, as before: on suite drive 18
         # (63 m) its first frames' fits of R < 0 read 26–31 m, their best fits with R ≥ 0 217 m.
         min_road = -BIG * strict
-    offset = band.found.to(torch.int64) * first  # the frame's columns (0, 0 without a band)
-    band = band._replace(left=band.left + offset, right=band.right + offset)
+    shading = None
+    if h.vignetting_most > 0:
+        shading = sky_vignetting(frame, v_h, cx, cy, tone_gamma, h.vignetting_most, h.saturated)
     has_band = band.found
     found = into_sky(band)
-    band = band._replace(found=found)
-    knee = inflection(
+
+    # The band's central band_width columns decide whether an inflection point is found (fog, or
+    # not); with band_windows > 1 the band is cut into that many equal parts, the band_width columns
+    # around each part's centre are fitted too (all windows as one batch), and the fit of least
+    # residual (its rms over A∞ − R) gives the inflection row: a vehicle or a shadow over part of a
+    # wide band bends the profile of the windows it covers, not of the others. Not where the fog
+    # clips: those fits are degenerate (the unclipped rows fix (A∞ − R)·(v_i − v_h), little else), so
+    # their residuals say nothing. The central window comes first (it wins a tie).
+    n = h.band_windows
+    order = torch.tensor([n // 2] + [j for j in range(n) if j != n // 2], device=frame.device)
+    span = band.right - band.left + 1
+    middle = band.left + torch.div((2 * order + 1) * span, 2 * n, rounding_mode="floor")
+    last_left = torch.maximum(band.left, band.right - (h.band_width - 1))
+    lefts = torch.minimum(torch.maximum(middle - h.band_width // 2, band.left), last_left)  # (n,)
+    windows = band._replace(left=lefts, right=torch.minimum(lefts + h.band_width - 1, band.right))
+    profile = band_profile(parts.seed_grey, windows, h.band_width)  # (n, rows)
+    if shading is not None:
+        centre = first + 0.5 * (windows.left + windows.right).to(torch.float32).reshape(-1, 1)
+        profile = profile * vignetting_gain(shading, centre, top_row, rows, cx, cy, height, width, tone_gamma)
+    crop_rows = torch.arange(rows, device=frame.device)
+    on_road = (crop_rows.to(torch.float32) > v_h_crop) & (crop_rows >= band.top)  # (rows,)
+    clips = ((profile >= h.saturated) & on_road).any(dim=-1).to(torch.float32)  # (n,)
+    used_rows = None
+    if bridged is not None:
+        # A bridged band's marking rows: out of the fits, and the profile there the darkest row above.
+        marking, unmarked = marking_rows(profile, v_h_crop, t(h.marking_contrast))
+        used_rows = 1.0 - marking * bridged
+        profile = profile + bridged * (unmarked - profile)
+    knees = inflection(
         profile,
-        band,
+        band._replace(found=found),
         v_h_crop,
         h.candidates,
         h.profile_sigma,
@@ -241,6 +265,17 @@ def estimate_visibility(
         used_rows=used_rows,
         min_road=min_road,
     )
+    contrast = (knees.airlight - knees.road).clamp_min(EPS)
+    share = knees.error / (contrast * contrast) + BIG * (1.0 - knees.found)  # (n,)
+    found_here, ambiguous = knees.found[0], knees.ambiguous[0]  # the central window's
+    compete = found_here * (1.0 - clips[0])
+    pick = (torch.argmin(share) * (compete > 0.5).to(torch.int64)).reshape(1)
+    # The decision stays the central window's: the row, the fit and the curve from the picked one.
+    knee = Inflection(*(x.index_select(0, pick)[0] for x in knees))._replace(
+        found=found_here, ambiguous=ambiguous
+    )
+    offset = band.found.to(torch.int64) * first  # the frame's columns (0, 0 without a band)
+    band = band._replace(left=band.left + offset, right=band.right + offset)
     # The drawn curve: the band's rows of any band (also one that stays below the horizon), −1 elsewhere
     # (and on the rows above the crop).
     on_band = (torch.arange(rows, device=frame.device) >= band.top).to(torch.float32) * has_band

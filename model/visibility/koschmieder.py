@@ -30,28 +30,32 @@ def band_profile(grey: torch.Tensor, band: Band, max_width: int) -> torch.Tensor
 
     The columns go into max_width fixed slots; the unused slots are filled with −BIG below and +BIG
     above so that the middle slot is the median of the used columns (the lower median for an even
-    count): then one unsorted topk with a fixed k and a min.
+    count): then one unsorted topk with a fixed k and a min. With (B,) ``band.left`` and
+    ``band.right`` (windows of one band), the B profiles at once.
 
     Args:
-        grey: (H, W); band: from `widest_band`.
+        grey: (H, W); band: from `widest_band`, or its windows.
     Returns:
-        (H,) per-row median, grey levels.
+        (H,) per-row median, grey levels; (B, H) for B windows.
     """
     width = grey.shape[1]
-    count = (band.right - band.left + 1).clamp(1, max_width)
-    first = band.left + torch.div(band.right - band.left + 1 - count, 2, rounding_mode="floor")
+    left, right = band.left.reshape(-1, 1), band.right.reshape(-1, 1)  # (B, 1)
+    count = (right - left + 1).clamp(1, max_width)
+    first = left + torch.div(right - left + 1 - count, 2, rounding_mode="floor")
     lower = (max_width - 1) // 2 - torch.div(count - 1, 2, rounding_mode="floor")  # −BIG slots
     slot = torch.arange(max_width, device=grey.device)
-    used = ((slot >= lower) & (slot < lower + count)).to(grey.dtype)
+    used = ((slot >= lower) & (slot < lower + count)).to(grey.dtype)  # (B, max_width)
     below = (slot < lower).to(grey.dtype)
     column = (first + slot - lower).clamp(0, width - 1)
     # Whole rows of the transposed window gathered (a Gather of columns, one value at a time, costs
     # about 3× the transpose and the row gather in onnxruntime).
-    values = grey.t().index_select(0, column).t()  # (H, max_width)
+    values = grey.t().index_select(0, column.reshape(-1)).t()  # (H, B·max_width)
+    values = values.reshape(grey.shape[0], -1, max_width)  # (H, B, max_width)
     values = values * used + BIG * (1.0 - used - below) - BIG * below
     k = max_width - (max_width - 1) // 2
     # The k-th largest is the least of the k largest: an unsorted top-k (faster in onnxruntime) and a min.
-    return torch.topk(values, k, dim=1, sorted=False).values.amin(dim=1)
+    medians = torch.topk(values, k, dim=-1, sorted=False).values.amin(dim=-1)  # (H, B)
+    return medians[:, 0] if band.left.dim() == 0 else medians.t()
 
 
 def linear_levels(levels: torch.Tensor, tone_gamma: torch.Tensor | None) -> torch.Tensor:
@@ -67,13 +71,13 @@ def marking_rows(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """(H,) 0/1 the rows below the horizon whose median is brighter by more than ``contrast`` than
     the darkest row between the horizon and them, and (H,) the profile with those rows set to that
-    darkest level.
+    darkest level (of each row of a (B, H) profile: (B, H) both).
 
     In fog the road's profile only darkens from the horizon down; a transverse marking the band
     climbed over (`region.bridge_markings`) is paint, far brighter than the asphalt above it, and its
     rows would lift the profile's monotone majorant and be fitted as fog.
     """
-    rows = torch.arange(profile.shape[0], dtype=profile.dtype, device=profile.device)
+    rows = torch.arange(profile.shape[-1], dtype=profile.dtype, device=profile.device)
     below = (rows > v_h).to(profile.dtype)
     darkest = -running_max_down(-(profile * below + BIG * (1.0 - below)))
     marking = below * (profile > darkest + contrast).to(profile.dtype)
@@ -111,12 +115,15 @@ def running_max_down(x: torch.Tensor) -> torch.Tensor:
 
 
 def smooth_rows(x: torch.Tensor, sigma: float) -> torch.Tensor:
-    """Gaussian smoothing of a (H,) curve, replicate ends (keeps a monotone curve monotone)."""
+    """Gaussian smoothing of a (H,) curve or of (B, H) curves, replicate ends (keeps a monotone curve
+    monotone)."""
     r = max(1, math.ceil(3.0 * sigma))
     taps = torch.exp(-0.5 * (torch.arange(-r, r + 1, dtype=torch.float32) / sigma) ** 2)
     taps = (taps / taps.sum()).reshape(1, 1, -1).to(x.device)
-    padded = F.pad(x.reshape(1, 1, -1), (r, r), mode="replicate")
-    return F.conv1d(padded, taps).reshape(-1)
+    lead = x.dim() > 1  # (B, H): one curve a row
+    padded = F.pad(x.unsqueeze(-2) if lead else x.reshape(1, 1, -1), (r, r), mode="replicate")
+    smoothed = F.conv1d(padded, taps)
+    return smoothed.squeeze(-2) if lead else smoothed.reshape(-1)
 
 
 def monotone_profile(profile: torch.Tensor, top: torch.Tensor, sigma: float) -> torch.Tensor:
@@ -127,19 +134,19 @@ def monotone_profile(profile: torch.Tensor, top: torch.Tensor, sigma: float) -> 
     (min over v' ≤ v) — a monotone curve through the data — and smoothed again.
 
     Args:
-        profile: (H,) per-row medians; top: () first valid row, int64.
+        profile: (H,) per-row medians, or (B, H); top: () first valid row, int64.
     Returns:
-        (H,) non-increasing in v.
+        (H,) or (B, H), non-increasing in v.
     """
-    height = profile.shape[0]
+    height = profile.shape[-1]
     rows = torch.arange(height, device=profile.device)
     above = (rows < top).to(profile.dtype)
-    at_top = profile.index_select(0, top.clamp(0, height - 1).reshape(1))
+    at_top = profile.index_select(-1, top.clamp(0, height - 1).reshape(1))
     curve = smooth_rows(profile * (1.0 - above) + at_top * above, sigma)
     # Both running extrema in one pass: the majorant is the running max of the reversed curve, the
     # minorant minus the running max of −curve.
-    both = running_max_down(torch.stack([curve.flip(0), -curve]))  # (2, H)
-    majorant, minorant = both[0].flip(0), -both[1]
+    both = running_max_down(torch.stack([curve.flip(-1), -curve]))  # (2, …, H)
+    majorant, minorant = both[0].flip(-1), -both[1]
     return smooth_rows(0.5 * (majorant + minorant), sigma)
 
 
@@ -148,10 +155,10 @@ class FitRows(NamedTuple):
 
     rate: torch.Tensor  # (H,) −2/(v − v_h) below the horizon, 0 above: e = exp(rate·(v_c − v_h))
     below: torch.Tensor  # (H,) 1.0 below the horizon
-    weight: torch.Tensor  # (H,) rows used (0/1)
-    mean_weight: torch.Tensor  # (H,) weight / n: a product with it is a weighted mean
-    centred: torch.Tensor  # (H,) I − Ī (weighted mean Ī)
-    mean: torch.Tensor  # () Ī
+    weight: torch.Tensor  # (…, H) rows used (0/1)
+    mean_weight: torch.Tensor  # (…, H) weight / n: a product with it is a weighted mean
+    centred: torch.Tensor  # (…, H) I − Ī (weighted mean Ī)
+    mean: torch.Tensor  # (…, 1) Ī
     v_h: torch.Tensor  # () horizon row
 
 
@@ -159,14 +166,14 @@ def fit_rows(profile: torch.Tensor, weight: torch.Tensor, rows: torch.Tensor, v_
     """What every `koschmieder_fit` of this profile shares, computed once (not once per call).
 
     Args:
-        profile: (H,) grey levels; weight: (H,) rows used (0/1); rows: (H,) float row indices;
-        v_h: () horizon row.
+        profile: (H,) grey levels, or (B, H) profiles; weight: (H,) or (B, H) rows used (0/1);
+        rows: (H,) float row indices; v_h: () horizon row.
     """
     gap = rows - v_h
     below = (gap > 0).to(profile.dtype)
     rate = -2.0 / (gap * below + (1.0 - below)) * below
-    mean_weight = weight / weight.sum().clamp_min(1.0)
-    mean = (profile * mean_weight).sum()
+    mean_weight = weight / weight.sum(dim=-1, keepdim=True).clamp_min(1.0)
+    mean = (profile * mean_weight).sum(dim=-1, keepdim=True)
     return FitRows(rate, below, weight, mean_weight, profile - mean, mean, v_h)
 
 
@@ -179,24 +186,25 @@ def koschmieder_fit(rows: FitRows, v_c: torch.Tensor, with_curve: bool = False):
     sums are products and row sums (onnxruntime's MatMul with a vector is several times slower).
 
     Args:
-        rows: from `fit_rows`; v_c: (C,) candidate inflection rows.
-        with_curve: also return each fit's e (C, H), its curve being A∞ + (R − A∞)·e.
+        rows: from `fit_rows`; v_c: (C,) candidate inflection rows, or (B, C) for B profiles.
+        with_curve: also return each fit's e (…, C, H), its curve being A∞ + (R − A∞)·e.
     Returns:
-        error (C,) mean squared residual, road R (C,), airlight A∞ (C,) [, e (C, H)].
+        error (…, C) mean squared residual, road R (…, C), airlight A∞ (…, C) [, e (…, C, H)].
     """
-    span = (v_c - rows.v_h).clamp_min(EPS).reshape(-1, 1)  # (C, 1)
-    e = torch.exp(span * rows.rate) * rows.below  # (C, H)
-    mean_e = (e * rows.mean_weight).sum(dim=1, keepdim=True)  # (C, 1)
+    span = (v_c - rows.v_h).clamp_min(EPS).unsqueeze(-1)  # (…, C, 1)
+    e = torch.exp(span * rows.rate) * rows.below  # (…, C, H)
+    mean_weight, weight = rows.mean_weight.unsqueeze(-2), rows.weight.unsqueeze(-2)  # (…, 1, H)
+    mean_e = (e * mean_weight).sum(dim=-1, keepdim=True)  # (…, C, 1)
     de = e - mean_e
-    slope = (de * (rows.weight * rows.centred)).sum(dim=1, keepdim=True) / (
-        (de * de * rows.weight).sum(dim=1, keepdim=True) + EPS
-    )  # (C, 1)
-    airlight = rows.mean - slope * mean_e
-    residual = rows.centred - slope * de
-    error = (residual * residual * rows.mean_weight).sum(dim=1)
+    slope = (de * (weight * rows.centred.unsqueeze(-2))).sum(dim=-1, keepdim=True) / (
+        (de * de * weight).sum(dim=-1, keepdim=True) + EPS
+    )  # (…, C, 1)
+    airlight = rows.mean.unsqueeze(-1) - slope * mean_e
+    residual = rows.centred.unsqueeze(-2) - slope * de
+    error = (residual * residual * mean_weight).sum(dim=-1)
     if with_curve:
-        return error, (airlight + slope).reshape(-1), airlight.reshape(-1), e
-    return error, (airlight + slope).reshape(-1), airlight.reshape(-1)
+        return error, (airlight + slope).squeeze(-1), airlight.squeeze(-1), e
+    return error, (airlight + slope).squeeze(-1), airlight.squeeze(-1)
 
 
 def inflection(
@@ -232,7 +240,8 @@ def inflection(
     evidence of clear air either.
 
     Args:
-        profile: (H,) per-row medians; band: from `widest_band`; v_h: () horizon row.
+        profile: (H,) per-row medians, or (B, H) for B windows of the band (each field of the
+            result then (B,), the curve (B, H)); band: from `widest_band`; v_h: () horizon row.
         candidates: C, maxima fitted.
         sigma: smoothing of the profile, rows.
         min_slope: () least −dI/dv of a candidate, grey levels per row.
@@ -250,7 +259,8 @@ def inflection(
         grid: candidates added on a geometric grid of v_c − v_h from 0.5 rows to the frame
             height (the whole profile fitted, not only at its steepest rows); the refinement then
             spans the grid's step at the chosen row.
-        used_rows: (H,) 0/1 rows the fits may use (None: every row of the band; `marking_rows`).
+        used_rows: (H,) or (B, H) 0/1 rows the fits may use (None: every row of the band;
+            `marking_rows`).
         min_road: () least fitted road luminance R of a kept fit (None: any).
         censored_shortfall: with `saturated`, the most a kept fit may fall below the saturated level,
             as a share of its A∞ − R, on the band's saturated rows below the horizon (None: no test).
@@ -261,26 +271,30 @@ def inflection(
     Returns:
         Inflection (its `curve` is the monotone profile the candidates come from).
     """
-    height = profile.shape[0]
+    single = profile.dim() == 1
+    if single:  # one profile: a batch of one
+        profile = profile.unsqueeze(0)
+        used_rows = None if used_rows is None else used_rows.unsqueeze(0)
+    height = profile.shape[-1]
     dtype = profile.dtype
     rows = torch.arange(height, dtype=dtype, device=profile.device)
-    weight = (rows >= band.top.to(dtype)).to(dtype)
+    weight = (rows >= band.top.to(dtype)).to(dtype) * torch.ones_like(profile)  # (B, H)
     if used_rows is not None:
         weight = weight * used_rows
     censored = None
     if saturated is not None:
         clipped = (profile >= saturated).to(dtype)
         if censored_shortfall is not None:
-            censored = weight * clipped * (rows > v_h).to(dtype)  # (H,) the band's clipped rows below v_h
+            censored = weight * clipped * (rows > v_h).to(dtype)  # (B, H) the band's clipped rows below v_h
         weight = weight * (1.0 - clipped)
     profile = linear_levels(profile, tone_gamma)
     white = None if saturated is None else linear_levels(torch.tensor(saturated, dtype=dtype), tone_gamma)
     mono = monotone_profile(profile, band.top, sigma)
     # −dI/dv by central differences (one-sided at the ends) and its two neighbours, from one
     # replicate-padded copy of the curve: pad[v] = I(v − 2).
-    pad = F.pad(mono.reshape(1, 1, -1), (2, 2), mode="replicate").reshape(-1)  # (H + 4,)
-    slopes = 0.5 * (pad[:-2] - pad[2:])  # (H + 2,): −dI/dv at v − 1 … v = H, replicated ends
-    slope, prev_slope, next_slope = slopes[1:-1], slopes[:-2], slopes[2:]
+    pad = F.pad(mono.unsqueeze(-2), (2, 2), mode="replicate").squeeze(-2)  # (B, H + 4)
+    slopes = 0.5 * (pad[:, :-2] - pad[:, 2:])  # (B, H + 2): −dI/dv at v − 1 … v = H, replicated ends
+    slope, prev_slope, next_slope = slopes[:, 1:-1], slopes[:, :-2], slopes[:, 2:]
     top = band.top.to(dtype)
     # The end rows are never peaks (rows < H − 2), so their neighbours' values do not matter.
     peak = (
@@ -292,7 +306,7 @@ def inflection(
         & (rows < height - 2)
     )
     score = slope * (peak.to(dtype) * band.found) - (1.0 - band.found)
-    best_slope, index = torch.topk(score, candidates)
+    best_slope, index = torch.topk(score, candidates, dim=-1)  # (B, C)
     fit = fit_rows(profile, weight, rows, v_h)
     rows_c = index.to(dtype)
     found_c = best_slope > 0
@@ -300,46 +314,48 @@ def inflection(
     if grid > 0:
         ratio = (2.0 * height) ** (1.0 / max(grid - 1, 1))  # v_c − v_h from 0.5 to the height
         on_grid = v_h + 0.5 * ratio ** torch.arange(grid, dtype=dtype, device=profile.device)
-        rows_c = torch.cat([rows_c, on_grid])
-        found_c = torch.cat([found_c, (on_grid < height - 2) & (band.found > 0.5)])
+        on_grid = on_grid * torch.ones_like(rows_c[:, :1])  # (B, grid)
+        rows_c = torch.cat([rows_c, on_grid], dim=-1)
+        found_c = torch.cat([found_c, (on_grid < height - 2) & (band.found > 0.5)], dim=-1)
     error, road, airlight, *curve = koschmieder_fit(fit, rows_c, with_curve=censored is not None)
     contrast = airlight - road
     usable = found_c & (contrast >= min_contrast)
     if censored is not None:  # the fit's lowest value on the clipped rows: A∞ − (A∞ − R)·max e there
-        lowest_fit = airlight - contrast * (curve[0] * censored).amax(dim=1)
-        short = (white - lowest_fit) * (censored.sum() > 0.5).to(dtype)
+        lowest_fit = airlight - contrast * (curve[0] * censored.unsqueeze(-2)).amax(dim=-1)
+        short = (white - lowest_fit) * (censored.sum(dim=-1, keepdim=True) > 0.5).to(dtype)
         usable = usable & (short <= censored_shortfall * contrast)
     if min_road is not None:
         usable = usable & (road >= min_road)
     if max_residual is not None:  # error is a mean square: compare squares (contrast > 0 here)
         usable = usable & (error <= max_residual * max_residual * contrast * contrast)
     usable = usable.to(dtype)
-    pick = torch.argmin(error + BIG * (1.0 - usable))
-    found = usable.max()
-    row = rows_c.index_select(0, pick.reshape(1))  # (1,)
+    pick = torch.argmin(error + BIG * (1.0 - usable), dim=-1, keepdim=True)  # (B, 1)
+    found = usable.amax(dim=-1)  # (B,)
+    row = rows_c.gather(-1, pick)  # (B, 1)
     # Sub-pixel: the fit error on a grid of rows around the chosen candidate (at least ±refine_span,
     # at most the candidate grid's step there), then the vertex of the parabola through the grid's
     # least error and its two neighbours.
-    span = ((row - v_h).clamp_min(0.0) * (ratio - 1.0)).clamp_min(refine_span)  # (1,) rows
-    offsets = torch.linspace(-1.0, 1.0, refine_steps, device=profile.device) * span
+    span = ((row - v_h).clamp_min(0.0) * (ratio - 1.0)).clamp_min(refine_span)  # (B, 1) rows
+    offsets = torch.linspace(-1.0, 1.0, refine_steps, device=profile.device) * span  # (B, steps)
     spacing = 2.0 * span / (refine_steps - 1)
     grid_error, _, _ = koschmieder_fit(fit, row + offsets)
-    lowest = torch.argmin(grid_error)
+    lowest = torch.argmin(grid_error, dim=-1, keepdim=True)  # (B, 1)
     # At one of the grid's ends the error has no minimum here: nothing found (the outputs below are
     # then zeroed, so the parabola may take the nearest inner point).
-    ambiguous = found * ((lowest == 0) | (lowest == refine_steps - 1)).to(dtype)
+    ambiguous = found * ((lowest == 0) | (lowest == refine_steps - 1)).to(dtype).squeeze(-1)
     found = found - ambiguous
-    at = (lowest.clamp(1, refine_steps - 2) - 1).reshape(1)  # (1,) index of the least error, minus one
-    e0, e1, e2 = (grid_error.index_select(0, at + i) for i in range(3))
+    at = lowest.clamp(1, refine_steps - 2) - 1  # (B, 1) index of the least error, minus one
+    e0, e1, e2 = (grid_error.gather(-1, at + i) for i in range(3))
     curvature = e0 - 2.0 * e1 + e2
     positive = (curvature > EPS).to(dtype)
     delta = (0.5 * (e0 - e2) / (curvature * positive + (1.0 - positive)) * positive).clamp(-1.0, 1.0)
-    v_best = row + offsets.index_select(0, at + 1) + delta * spacing  # (1,)
+    v_best = row + offsets.gather(-1, at + 1) + delta * spacing  # (B, 1)
     error, road, airlight = koschmieder_fit(fit, v_best)
     # One product scales the four outputs: v_i, error, R, A∞ are 0 when nothing was found.
-    picked = torch.cat([v_best, error, road, airlight]) * found
-    v_i, pick_error, pick_road, pick_air = picked.unbind(0)
-    return Inflection(v_i, pick_error, pick_road, pick_air, found, ambiguous, mono)
+    picked = torch.cat([v_best, error, road, airlight], dim=-1) * found.unsqueeze(-1)  # (B, 4)
+    v_i, pick_error, pick_road, pick_air = picked.unbind(-1)
+    knee = Inflection(v_i, pick_error, pick_road, pick_air, found, ambiguous, mono)
+    return Inflection(*(x.squeeze(0) for x in knee)) if single else knee
 
 
 def lambda_from_horizon(v_h: torch.Tensor, focal_px: torch.Tensor, cy: torch.Tensor, mount_height_m):

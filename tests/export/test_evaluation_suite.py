@@ -123,7 +123,7 @@ SLICE = [  # (index, true visibility m, relative error of the settled estimate)
 # below (README "Visibility on roads it was not tuned on").
 HELD = [  # (index, true visibility m, relative error, unsafe settled frames)
     (4, 36.248, -0.296, 0),
-    (39, 164.649, -0.216, 0),  # −24.2 % before the vignetting was undone
+    (39, 164.649, -0.254, 0),  # −24.2 % before the vignetting was undone, −21.6 % before the band's windows
 ]
 # Two drives of the 300-drive suite that the fit's residual limit and the tracker's window decided
 # wrongly before the window's vote and the fits without an error minimum (README "Visibility on roads

@@ -676,3 +676,59 @@ def test_band_climbs_over_transverse_markings(k):
     assert not bool(stopped.valid) and int(stopped.band_top) > 300  # the stop line's edges stop it
     assert bool(bridged.valid) and int(bridged.band_top) < float(bridged.v_h)
     assert abs(float(bridged.d_vis) / (3.0 / k) - 1.0) < 0.03
+
+
+def _occluded_fog_frame():
+    """A flat-world fog frame (100 m) and the same frame with a low-contrast object (a vehicle far
+    into the fog: soft edges that do not block the band) over the band's left and central columns,
+    straddling the inflection row; the clean frame's estimate."""
+    rgb, truth = SynthDrive(DEFAULT_CAMERA, 0.03, 30, seed=7).render(5)
+    with torch.no_grad():
+        clean = V.estimate_visibility(torch.from_numpy(rgb), *camera_tensors())
+    left, right = (int(c) for c in clean.band)
+    v_i = int(float(clean.v_i))
+    mask = np.zeros(rgb.shape[:2], np.float32)
+    mask[v_i - 12 : v_i + 25, left - 10 : left + int(0.6 * (right - left + 1))] = 1.0
+    mask = cv2.GaussianBlur(mask, (0, 0), 2.0)[..., None]
+    level = rgb[v_i - 12, left:right].mean() - 20.0
+    occluded = np.clip(rgb * (1.0 - mask) + level * mask, 0, 255).astype(np.uint8)
+    return torch.from_numpy(occluded), truth, clean
+
+
+def test_a_soft_object_over_part_of_the_band_leaves_the_inflection_row_to_the_other_windows():
+    # The object bends the central window's profile; the right-hand window's fit is the better one
+    # and keeps the row.
+    occluded, truth, clean = _occluded_fog_frame()
+    cam = camera_tensors()
+    with torch.no_grad():
+        central = V.estimate_visibility(occluded, *cam, hyper=V.Hyper(band_windows=1))
+        windows = V.estimate_visibility(occluded, *cam)
+    assert abs(float(clean.d_vis) / truth["visibility_m"] - 1.0) < 0.02
+    assert bool(central.valid) and float(central.d_vis) / truth["visibility_m"] < 0.85
+    assert bool(windows.valid) and abs(float(windows.d_vis) / truth["visibility_m"] - 1.0) < 0.02
+    assert float(windows.fit_error) < 0.2 * float(central.fit_error)
+    assert [int(c) for c in windows.band] == [int(c) for c in central.band]  # the band's columns
+
+
+def test_a_clipped_fog_keeps_the_central_windows_fit():
+    # With the clipping level under the fog's near the horizon, the band's rows there count as
+    # clipped: the fits are then degenerate and the windows do not compete.
+    occluded, _, clean = _occluded_fog_frame()
+    fog_level = float(
+        occluded[int(float(clean.v_h)) + 2, int(clean.band[0]) : int(clean.band[1])].float().mean()
+    )
+    cam = camera_tensors()
+    with torch.no_grad():
+        central, windows = (
+            V.estimate_visibility(occluded, *cam, hyper=V.Hyper(band_windows=n, saturated=fog_level - 3.0))
+            for n in (1, 3)
+        )
+    assert bool(central.valid)
+    for name in ("v_i", "fit_error", "road", "airlight", "d_vis", "profile"):  # to float rounding
+        torch.testing.assert_close(getattr(windows, name), getattr(central, name), rtol=1e-5, atol=1e-3)
+
+
+@pytest.mark.parametrize("windows", [0, 2])
+def test_band_windows_is_a_positive_odd_count(windows):
+    with pytest.raises(ValueError, match="band_windows"):
+        Visibility(band_windows=windows)
