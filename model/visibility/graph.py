@@ -278,7 +278,7 @@ def estimate_visibility(
     band = band._replace(left=band.left + offset, right=band.right + offset)
     # The drawn curve: the band's rows of any band (also one that stays below the horizon), −1 elsewhere
     # (and on the rows above the crop).
-    on_band = (torch.arange(rows, device=frame.device) >= band.top).to(torch.float32) * has_band
+    on_band = (crop_rows >= band.top).to(torch.float32) * has_band
     curve = knee.curve * on_band - (1.0 - on_band)
     curve = torch.cat([torch.full((top_row,), -1.0, device=frame.device), curve])
     valid = knee.found * found
